@@ -1,0 +1,232 @@
+"""The DELTA dataset layout (Di Domenico et al., Zenodo 10.5281/zenodo.10801000).
+
+On disk::
+
+    <root>/P01/0/P01_00.h5     subject P01, day 0; HDF5 dataset named "P01_00"
+    ...
+    <root>/P07/5/P07_05.h5
+
+Each file holds one ``(n, channels + 1)`` matrix: the EMG columns, then the label column.
+Rows are grouped by class (each class one contiguous block, classes in any order) and
+inside a block the repetitions follow each other with equal length. The repetition index
+is not stored; it is derived from that structure and checked here.
+
+Example:
+    >>> import tempfile, numpy as np
+    >>> root = tempfile.mkdtemp()
+    >>> m = np.zeros((2 * 2 * 4, 3), np.float32); m[:, :2] = 1.0; m[8:, 2] = 1  # 2 classes x 2 reps x 4 rows
+    >>> _ = write_delta_file(delta_path(root, 1, 0), m)
+    >>> ds = DeltaDataset(root, n_channels=2, n_repetitions=2, fs=1000.0, powerline=50.0,
+    ...                   class_names=("rest", "fist"))
+    >>> rec = ds.load_subject("P01")[0]
+    >>> rec.repetitions.tolist()
+    [0, 0, 0, 0, 1, 1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1]
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from deltacl.data.recording import Recording
+from deltacl.errors import DataFormatError
+
+#: The seven DELTA classes, in label order.
+DELTA_CLASSES: tuple[str, ...] = (
+    "rest",
+    "hand_closing",
+    "hand_opening",
+    "wrist_pronation",
+    "wrist_supination",
+    "wrist_flexion",
+    "wrist_extension",
+)
+
+_SUBJECT_DIR = re.compile(r"^P(\d{2})$")
+
+
+def subject_name(subject: int) -> str:
+    """``1 -> "P01"``."""
+    return f"P{subject:02d}"
+
+
+def delta_path(root: str | os.PathLike, subject: int, day: int) -> Path:
+    """Path of subject ``subject`` (1-based), day ``day`` (0-based) in the DELTA layout."""
+    name = subject_name(subject)
+    return Path(root) / name / str(day) / f"{name}_{day:02d}.h5"
+
+
+def write_delta_file(path: str | os.PathLike, matrix: np.ndarray) -> Path:
+    """Write one day's ``(n, channels + 1)`` matrix atomically (temp file, then rename)."""
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        f.create_dataset(path.stem, data=matrix)
+    os.replace(tmp, path)
+    return path
+
+
+class DeltaDataset:
+    """Reads subjects and days from a folder in the DELTA layout.
+
+    Args:
+        root: folder holding ``P01/``, ``P02/``, ...
+        n_channels: EMG columns expected before the label column (64 for DELTA).
+        n_repetitions: repetitions per class block (10 for DELTA).
+        fs: sampling rate in Hz (not stored in the files; 2000 for DELTA).
+        powerline: mains frequency in Hz (50 for DELTA).
+        class_names: names of the label values 0..c-1.
+        subjects: subject names to use (e.g. ``["P01"]``); ``None`` = every ``Pxx`` folder.
+        days: day indices to use; ``None`` = every day folder of the subject.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        n_channels: int = 64,
+        n_repetitions: int = 10,
+        fs: float = 2000.0,
+        powerline: float = 50.0,
+        class_names: Sequence[str] = DELTA_CLASSES,
+        subjects: Sequence[str] | None = None,
+        days: Sequence[int] | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self.n_channels = int(n_channels)
+        self.n_repetitions = int(n_repetitions)
+        self.fs = float(fs)
+        self.powerline = float(powerline)
+        self.class_names = tuple(class_names)
+        self._subjects = list(subjects) if subjects is not None else None
+        self._days = list(days) if days is not None else None
+
+    def subjects(self) -> list[str]:
+        """Subject names, sorted."""
+        if not self.root.is_dir():
+            raise DataFormatError(self.root, "root", "an existing folder in the DELTA layout (P01/0/P01_00.h5 ...)", "no such folder")
+        found = sorted(p.name for p in self.root.iterdir() if p.is_dir() and _SUBJECT_DIR.match(p.name))
+        if self._subjects is None:
+            if not found:
+                raise DataFormatError(self.root, "root", "subject folders named P01, P02, ...", "none")
+            return found
+        missing = [s for s in self._subjects if s not in found]
+        if missing:
+            raise DataFormatError(self.root, "subjects", f"subjects among {found}", missing)
+        return list(self._subjects)
+
+    def day_files(self, subject: str) -> list[Path]:
+        folder = self.root / subject
+        if self._days is not None:
+            days = self._days
+        else:
+            days = sorted(int(p.name) for p in folder.iterdir() if p.is_dir() and p.name.isdigit())
+            if not days:
+                raise DataFormatError(folder, "days", "day folders named 0, 1, ...", "none")
+        return [folder / str(d) / f"{subject}_{d:02d}.h5" for d in days]
+
+    def load_subject(self, subject: str) -> list[Recording]:
+        """All days of one subject, in day order."""
+        return [self.load_file(path, subject, day) for day, path in enumerate(self.day_files(subject))]
+
+    def load_file(self, path: Path, subject: str, day: int) -> Recording:
+        matrix = read_delta_matrix(path, self.n_channels)
+        labels, repetitions = derive_repetitions(matrix[:, -1], self.n_repetitions, len(self.class_names), path)
+        emg = torch.from_numpy(np.ascontiguousarray(matrix[:, :-1], dtype=np.float32))
+        return Recording(
+            subject=subject,
+            day=day,
+            emg=emg,
+            labels=labels,
+            repetitions=repetitions,
+            fs=self.fs,
+            powerline=self.powerline,
+            class_names=self.class_names,
+            source=str(path),
+            run_starts=clip_starts(labels, repetitions),
+        )
+
+
+def read_delta_matrix(path: Path, n_channels: int) -> np.ndarray:
+    """Read and check the ``(n, n_channels + 1)`` matrix of one DELTA file."""
+    import h5py
+
+    if not path.is_file():
+        raise DataFormatError(path, "file", "an existing HDF5 file in the DELTA layout", "no such file")
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as exc:
+        raise DataFormatError(path, "file", "a readable HDF5 file", f"unreadable ({exc})") from None
+    with handle as f:
+        name = path.stem
+        if name not in f:
+            raise DataFormatError(path, name, f"a dataset named {name!r} (like the file stem)", f"datasets {sorted(f.keys())}")
+        node = f[name]
+        if not isinstance(node, h5py.Dataset):
+            raise DataFormatError(path, name, "an HDF5 dataset", type(node).__name__)
+        try:
+            matrix = node[()]
+        except OSError as exc:
+            raise DataFormatError(path, name, "a readable dataset", f"corrupt data ({exc})") from None
+    want = n_channels + 1
+    if matrix.ndim != 2 or matrix.shape[1] != want:
+        hint = " (it looks transposed, as MATLAB writes column-major)" if matrix.ndim == 2 and matrix.shape[0] == want else ""
+        raise DataFormatError(path, name, f"a (samples, {want}) matrix: {n_channels} EMG columns then the label column{hint}", tuple(matrix.shape))
+    if not np.issubdtype(matrix.dtype, np.number):
+        raise DataFormatError(path, name, "numeric values", matrix.dtype)
+    if matrix.shape[0] == 0:
+        raise DataFormatError(path, name, "at least one row", 0)
+    finite = np.isfinite(matrix)
+    if not finite.all():
+        row, col = np.argwhere(~finite)[0]
+        what = "label column" if col == n_channels else f"EMG channel {col}"
+        raise DataFormatError(path, name, "finite values (no NaN/Inf)", f"a non-finite value at row {row}, {what}")
+    return matrix
+
+
+def clip_starts(labels: torch.Tensor, repetitions: torch.Tensor) -> tuple[int, ...]:
+    """DELTA stores every repetition as its own 2 s clip: each one starts a new run."""
+    lab, rep = labels.numpy(), repetitions.numpy()
+    return (0, *(int(i) + 1 for i in np.flatnonzero((rep[1:] != rep[:-1]) | (lab[1:] != lab[:-1]))))
+
+
+def derive_repetitions(label_column: np.ndarray, n_repetitions: int, n_classes: int, path: object) -> tuple[torch.Tensor, torch.Tensor]:
+    """Labels and repetition indices from the DELTA block structure.
+
+    Args:
+        label_column: ``(n,)`` label per row (any numeric dtype, integer-valued).
+    Returns:
+        ``labels (n,)`` and ``repetitions (n,)``, both int64.
+    """
+    name = Path(str(path)).stem
+    field = f"{name}[:, -1] (labels)"
+    if not np.all(label_column == np.round(label_column)):
+        bad = int(np.flatnonzero(label_column != np.round(label_column))[0])
+        raise DataFormatError(path, field, "integer class labels", f"{label_column[bad]!r} at row {bad}")
+    labels = label_column.astype(np.int64)
+    lo, hi = int(labels.min()), int(labels.max())
+    if lo < 0 or hi >= n_classes:
+        raise DataFormatError(path, field, f"labels in [0, {n_classes - 1}]", f"range [{lo}, {hi}]")
+    change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+    starts = np.concatenate([[0], change])
+    stops = np.concatenate([change, [len(labels)]])
+    block_labels = labels[starts]
+    if len(set(block_labels.tolist())) != len(block_labels):
+        raise DataFormatError(path, field, "each class in one contiguous block of rows", f"block order {block_labels.tolist()}")
+    repetitions = np.empty_like(labels)
+    for start, stop, label in zip(starts, stops, block_labels):
+        length = stop - start
+        if length % n_repetitions:
+            raise DataFormatError(
+                path, field, f"class {label}'s block to split into {n_repetitions} equal repetitions",
+                f"{length} rows (rows {start}..{stop - 1})",
+            )
+        repetitions[start:stop] = np.arange(length) // (length // n_repetitions)
+    return torch.from_numpy(labels), torch.from_numpy(repetitions)

@@ -1,0 +1,133 @@
+"""The one interface every method implements.
+
+A :class:`Learner` works on feature tensors ``x: (n, d)`` and integer labels ``y: (n,)``:
+
+* ``fit(x, y)`` trains from scratch; ``update(x, y)`` adapts with new data. How a learner
+  updates is named by :attr:`Learner.update_rule` (``"exact"`` for the RLSC family, whose
+  update equals re-training on everything seen; baselines name their rule, e.g.
+  ``"cumulative_retrain"``), so every result can say which rule produced it.
+* ``scores(x) -> (n, c)`` per class in :attr:`classes` order; ``predict(x) -> (n,)`` labels.
+* ``state_dict()`` / ``load_state_dict()`` hold plain tensors only (loadable with
+  ``torch.load(..., weights_only=True)``); ``as_module()`` gives a TorchScript-able
+  ``nn.Module`` mapping features to scores.
+* ``hyperparameter_grid()`` gives the model-selection grid of SPEC §5.
+
+Labels are arbitrary non-negative integers; a label never seen before may arrive in
+``update`` and gets a new class column.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+
+class Learner(ABC):
+    """Base class: input checks and the label bookkeeping shared by all learners."""
+
+    #: registry name, also the ``learner=<name>`` config choice.
+    name: ClassVar[str] = "learner"
+    #: how ``update`` adapts: "exact", "fine_tune", "cumulative_retrain", ...
+    update_rule: ClassVar[str] = "none"
+
+    def __init__(self) -> None:
+        self.classes: torch.Tensor | None = None  # (c,) sorted int64 labels
+        self.n_features: int | None = None
+
+    # -- the contract -------------------------------------------------------------------
+    @abstractmethod
+    def fit(self, x: torch.Tensor, y: torch.Tensor) -> "Learner":
+        """Train from scratch on ``x: (n, d)``, ``y: (n,)``."""
+
+    @abstractmethod
+    def update(self, x: torch.Tensor, y: torch.Tensor) -> "Learner":
+        """Adapt with new data ``x: (k, d)``, ``y: (k,)`` by :attr:`update_rule`."""
+
+    @abstractmethod
+    def scores(self, x: torch.Tensor) -> torch.Tensor:
+        """Class scores ``(n, c)``, columns in :attr:`classes` order."""
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything needed to restore the fitted learner, as plain tensors."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> "Learner":
+        """Restore from :meth:`state_dict`."""
+
+    @classmethod
+    def hyperparameter_grid(cls) -> dict[str, list[Any]]:
+        """Model-selection grid (SPEC §5); empty when the learner has no hyperparameters."""
+        return {}
+
+    def hyperparameters(self) -> dict[str, Any]:
+        """The values in use, for logs and result rows."""
+        return {}
+
+    def as_module(self) -> nn.Module:
+        """A TorchScript-able module ``features (n, d) -> scores (n, c)``."""
+        raise NotImplementedError(f"{type(self).__name__} has no TorchScript module")
+
+    @property
+    def incremental(self) -> bool:
+        """Whether ``update`` is a native rule rather than a fallback."""
+        return self.update_rule not in ("none", "cumulative_retrain")
+
+    def predict(self, x: torch.Tensor) -> torch.Tensor:
+        """Predicted labels ``(n,)`` int64."""
+        self._check_fitted()
+        return self.classes[self.scores(x).argmax(dim=1)]
+
+    # -- shared checks ------------------------------------------------------------------
+    def _check_fitted(self) -> None:
+        if self.classes is None:
+            raise RuntimeError(f"{type(self).__name__}: call fit() before predict/scores/update")
+
+    def _check_x(self, x: torch.Tensor, what: str = "x") -> torch.Tensor:
+        if not isinstance(x, torch.Tensor):
+            raise TypeError(f"{type(self).__name__}: {what} must be a torch.Tensor, got {type(x).__name__}")
+        if x.ndim != 2:
+            raise ValueError(f"{type(self).__name__}: {what} must have shape (n, d), got {tuple(x.shape)}")
+        if x.shape[0] == 0:
+            raise ValueError(f"{type(self).__name__}: {what} is empty (0 samples)")
+        if not torch.is_floating_point(x):
+            raise TypeError(f"{type(self).__name__}: {what} must be floating point, got {x.dtype}")
+        if self.n_features is not None and x.shape[1] != self.n_features:
+            raise ValueError(f"{type(self).__name__}: {what} has {x.shape[1]} features, the model was fitted on {self.n_features}")
+        if not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{type(self).__name__}: {what} contains NaN or Inf")
+        return x
+
+    def _check_xy(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = self._check_x(x)
+        if not isinstance(y, torch.Tensor) or y.ndim != 1:
+            raise ValueError(f"{type(self).__name__}: y must be a 1-D tensor of labels, got {getattr(y, 'shape', type(y))}")
+        if y.shape[0] != x.shape[0]:
+            raise ValueError(f"{type(self).__name__}: x has {x.shape[0]} samples but y has {y.shape[0]} labels")
+        if y.dtype.is_floating_point or y.dtype == torch.bool or y.is_complex():
+            raise TypeError(f"{type(self).__name__}: y must hold integer labels, got {y.dtype}")
+        if int(y.min()) < 0:
+            raise ValueError(f"{type(self).__name__}: labels must be >= 0, got {int(y.min())}")
+        return x, y.to(torch.int64)
+
+
+def merge_classes(known: torch.Tensor | None, labels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sorted union of ``known (c,)`` and ``labels``, and where each old class moved.
+
+    Returns ``(classes (c',), old_positions (c,))`` so that ``new[:, old_positions] = old``.
+    """
+    new = torch.unique(labels) if known is None else torch.unique(torch.cat([known, labels]))
+    if known is None:
+        return new, torch.empty(0, dtype=torch.int64)
+    return new, torch.searchsorted(new, known)
+
+
+def one_hot(y: torch.Tensor, classes: torch.Tensor, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``(n, c)`` one-hot targets of labels ``y`` in ``classes`` order."""
+    index = torch.searchsorted(classes, y)
+    out = torch.zeros(y.shape[0], classes.shape[0], dtype=dtype)
+    out[torch.arange(y.shape[0]), index] = 1.0
+    return out

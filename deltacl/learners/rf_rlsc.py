@@ -1,0 +1,85 @@
+"""RF-RLSC: RLSC on random Fourier features (the paper's proposed classifier).
+
+Example:
+    >>> x = torch.rand(60, 4, dtype=torch.float64); y = (x.sum(1) > 2).long()
+    >>> model = RFRLSC(lam=0.01, gamma=1.0, n_features=100, seed=0).fit(x[:30], y[:30])
+    >>> model.update(x[30:], y[30:]).predict(x[:3]).shape
+    torch.Size([3])
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from deltacl.learners.random_features import RandomFourierFeatures
+from deltacl.learners.rlsc import RLSC
+
+
+class RFRLSC(RLSC):
+    """RLSC on ``M`` random Fourier features of a Gaussian kernel ``exp(-gamma ||x - x'||^2)``.
+
+    Args:
+        lam: ridge parameter.
+        gamma: kernel width.
+        n_features: ``M``, the number of random features (500 in the paper).
+        seed: seed of the random feature draw (stored in the state with the draw itself).
+        forgetting, rank_one_below: as in :class:`RLSC`.
+    """
+
+    name = "rf_rlsc"
+
+    def __init__(self, lam: float = 0.01, gamma: float = 0.5, n_features: int = 500, seed: int = 0, forgetting: float = 1.0, rank_one_below: int = 8) -> None:
+        super().__init__(lam=lam, forgetting=forgetting, rank_one_below=rank_one_below)
+        if int(n_features) != n_features or n_features < 1:
+            raise ValueError(f"RFRLSC: n_features (M) must be an integer >= 1, got {n_features}")
+        if not gamma > 0:
+            raise ValueError(f"RFRLSC: gamma must be > 0, got {gamma}")
+        self.gamma = float(gamma)
+        self.n_random = int(n_features)
+        self.seed = int(seed)
+        self.feature_map: RandomFourierFeatures | None = None
+
+    def _build_feature_map(self, n_inputs: int) -> None:
+        self.n_features = n_inputs
+        self.feature_map = RandomFourierFeatures(n_inputs, self.n_random, self.gamma, self.seed)
+
+    def transform(self, x: torch.Tensor) -> torch.Tensor:
+        return self.feature_map(x.to(torch.float64))
+
+    @property
+    def n_outputs(self) -> int:
+        return self.n_random
+
+    def hyperparameters(self) -> dict[str, Any]:
+        return {**super().hyperparameters(), "gamma": self.gamma, "n_features": self.n_random, "seed": self.seed}
+
+    @classmethod
+    def hyperparameter_grid(cls) -> dict[str, list[Any]]:
+        return {"lam": np.logspace(-4, 3, 50).tolist(), "gamma": np.logspace(np.log10(5e-4), np.log10(50), 50).tolist()}
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        state = super().state_dict()
+        state.update(
+            gamma=torch.tensor(self.gamma, dtype=torch.float64),
+            seed=torch.tensor(self.seed),
+            omega=self.feature_map.omega.clone(),
+            phase=self.feature_map.phase.clone(),
+        )
+        return state
+
+    def _load_feature_map(self, state: dict[str, torch.Tensor]) -> None:
+        missing = {"gamma", "seed", "omega", "phase"} - set(state)
+        if missing:
+            raise KeyError(f"RFRLSC.load_state_dict: missing entries {sorted(missing)}")
+        self.n_features = int(state["n_inputs"])
+        self.gamma = float(state["gamma"])
+        self.seed = int(state["seed"])
+        self.feature_map = RandomFourierFeatures.from_buffers(state["omega"].to(torch.float64), state["phase"].to(torch.float64))
+        self.n_random = int(state["omega"].shape[1])
+
+    def _feature_module(self) -> nn.Module:
+        return RandomFourierFeatures.from_buffers(self.feature_map.omega, self.feature_map.phase)

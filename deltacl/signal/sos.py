@@ -1,0 +1,157 @@
+"""A cascade of second-order IIR sections as a torch module, causal or zero-phase.
+
+The filter is realized in the state convention of ``scipy.signal.sosfilt`` (transposed
+direct form II per section, state ``(n_sections, 2)`` per channel, flattened here to
+``S = 2 * n_sections`` rows), but it never loops over samples in Python. A block of ``N``
+samples is one linear map, precomputed once from the one-step state-space matrices
+``(A, B, C, D)``::
+
+    y     = T x + O s          T: (N, N) Toeplitz of the impulse response, O: (N, S)
+    s_new = A^N s + K x        K: (S, N) input-to-state
+
+so filtering is a few small matrix products per block, exact up to rounding (it equals
+``scipy.signal.sosfilt`` to ~1e-12 in float64). The same maps serve the offline pass over a
+whole recording and the 50 ms tick of the exported controller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.signal
+import torch
+from torch import nn
+
+from deltacl.errors import ConfigError
+
+
+def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One-step ``(A (S,S), B (S,), C (S,), D scalar)`` of the cascade, by probing sosfilt."""
+    n_sections = sos.shape[0]
+    size = 2 * n_sections
+    a = np.empty((size, size))
+    c = np.empty(size)
+    for j in range(size):
+        zi = np.zeros(size)
+        zi[j] = 1.0
+        y, zf = scipy.signal.sosfilt(sos, np.zeros(1), zi=zi.reshape(n_sections, 2))
+        a[:, j] = zf.reshape(-1)
+        c[j] = y[0]
+    y, zf = scipy.signal.sosfilt(sos, np.ones(1), zi=np.zeros((n_sections, 2)))
+    return a, zf.reshape(-1), c, float(y[0])
+
+
+class SOSFilter(nn.Module):
+    """IIR filter from second-order sections, over the time axis of ``(n, channels)`` input.
+
+    Args:
+        sos: ``(n_sections, 6)`` coefficients in scipy's layout.
+        block: samples per block of the blocked recursion (32 is fastest offline on wide
+            batches; the controller uses its hop, so one tick is one block).
+
+    Example:
+        >>> sos = scipy.signal.butter(4, [20, 450], btype="bandpass", fs=2000, output="sos")
+        >>> filt = SOSFilter(sos)
+        >>> x = torch.randn(1000, 3, dtype=torch.float64)
+        >>> y, state = filt.causal(x)
+        >>> bool(np.allclose(y.numpy(), scipy.signal.sosfilt(sos, x.numpy(), axis=0)))
+        True
+    """
+
+    def __init__(self, sos: np.ndarray, block: int = 32) -> None:
+        super().__init__()
+        sos = np.atleast_2d(np.asarray(sos, dtype=np.float64))
+        if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] == 0:
+            raise ConfigError("sos", "an (n_sections, 6) array", sos.shape)
+        if block < 1:
+            raise ConfigError("block", "a block length >= 1 sample", block)
+        self.n_sections = int(sos.shape[0])
+        self.state_size = 2 * self.n_sections
+        self.block = int(block)
+        a, b, c, d = _state_space(sos)
+        size = self.state_size
+        powers = np.empty((block + 1, size, size))
+        powers[0] = np.eye(size)
+        for r in range(1, block + 1):
+            powers[r] = a @ powers[r - 1]
+        impulse = np.empty(block)
+        impulse[0] = d
+        impulse[1:] = np.einsum("s,rst,t->r", c, powers[: block - 1], b)
+        idx = np.arange(block)
+        lag = idx[:, None] - idx[None, :]
+        toeplitz = np.where(lag >= 0, impulse[np.clip(lag, 0, None)], 0.0)
+        observe = np.einsum("s,rst->rt", c, powers[:block])
+        inject = np.stack([powers[block - 1 - k] @ b for k in range(block)], axis=1)
+        self.register_buffer("sos", torch.from_numpy(sos))
+        self.register_buffer("toeplitz", torch.from_numpy(toeplitz))
+        self.register_buffer("observe", torch.from_numpy(observe))
+        self.register_buffer("inject", torch.from_numpy(inject))
+        self.register_buffer("powers", torch.from_numpy(powers))
+        zi = scipy.signal.sosfilt_zi(sos).reshape(-1)
+        self.register_buffer("steady_state", torch.from_numpy(zi))
+        taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+        self.padlen = 3 * taps
+
+    def initial_state(self, first: torch.Tensor) -> torch.Tensor:
+        """Steady-state for a constant input equal to ``first: (channels,)`` -> ``(S, channels)``.
+
+        Starting from it removes the start-up transient of a DC offset (scipy's ``sosfilt_zi``).
+        """
+        return self.steady_state.to(first.dtype)[:, None] * first[None, :]
+
+    def causal(self, x: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Filter forward in time, carrying state.
+
+        Args:
+            x: ``(n, channels)`` samples.
+            state: ``(S, channels)``; ``None`` = zero state (as ``scipy.signal.sosfilt``).
+        Returns:
+            ``y: (n, channels)`` and the final state ``(S, channels)``; filtering in chunks with
+            the returned state equals one pass over the concatenation.
+        """
+        if x.ndim != 2:
+            raise ValueError(f"SOSFilter.causal: expected x of shape (n, channels), got {tuple(x.shape)}")
+        dtype = x.dtype
+        if state is None:
+            state = torch.zeros(self.state_size, x.shape[1], dtype=dtype)
+        toeplitz = self.toeplitz.to(dtype)
+        observe = self.observe.to(dtype)
+        inject = self.inject.to(dtype)
+        powers = self.powers.to(dtype)
+        out = torch.empty_like(x)
+        n = x.shape[0]
+        full = self.block
+        start = 0
+        while start < n:
+            r = min(full, n - start)
+            xb = x[start : start + r]
+            if r == full:
+                out[start : start + r] = toeplitz @ xb + observe @ state
+                state = powers[full] @ state + inject @ xb
+            else:
+                out[start : start + r] = toeplitz[:r, :r] @ xb + observe[:r] @ state
+                state = powers[r] @ state + inject[:, full - r :] @ xb
+            start += r
+        return out, state
+
+    def zero_phase(self, x: torch.Tensor) -> torch.Tensor:
+        """Forward-backward filtering, identical to ``scipy.signal.sosfiltfilt(sos, x, axis=0)``.
+
+        Uses scipy's defaults: odd extension by ``padlen = 3 * ntaps`` samples and steady-state
+        initial conditions at both ends. ``x: (n, channels)`` with ``n > padlen``.
+        """
+        n = x.shape[0]
+        pad = self.padlen
+        if n <= pad:
+            raise ValueError(f"SOSFilter.zero_phase: need more than {pad} samples per channel for the edge padding, got {n}")
+        left = 2 * x[:1] - torch.flip(x[1 : pad + 1], [0])
+        right = 2 * x[-1:] - torch.flip(x[-pad - 1 : -1], [0])
+        ext = torch.cat([left, x, right])
+        y, _ = self.causal(ext, self.initial_state(ext[0]))
+        y = torch.flip(y, [0])
+        y, _ = self.causal(y, self.initial_state(y[0]))
+        return torch.flip(y, [0])[pad : pad + n]
+
+
+def cascade(*filters_sos: np.ndarray) -> np.ndarray:
+    """Concatenate SOS arrays into one cascade (e.g. notch then band-pass)."""
+    return np.concatenate([np.atleast_2d(s) for s in filters_sos], axis=0)
