@@ -11,9 +11,9 @@ Signal model (one line each; numbers are the defaults of :class:`SyntheticConfig
   rows 4-7 (ch 32-63) extensors.
 - Sources: 8 muscles (FCR, FDS, FCU, PT | ECU, EDC, ECR, SUP) at fixed, subject-jittered
   surface positions and depths, each made of 3 independent sub-sources spread along the axis.
-- Volume conduction: a channel sees a sub-source with gain ``(1 + (h/d0)^2) / (1 + (d/d0)^2)``,
-  ``d`` = 3-D distance (circular around the forearm, ``h`` = depth, ``d0`` = muscle spread), so
-  neighbouring channels are correlated and the gain right above a superficial muscle is ~1.
+- Volume conduction: a channel sees a sub-source with gain ``((1 + (h/d0)^2) / (1 + (d/d0)^2))^1.5``,
+  ``d`` = 3-D distance (circular around the forearm, ``h`` = depth, ``d0`` ~ 2.2-2.5 cm = muscle
+  spread): neighbouring channels correlate (~0.9), the far side of the arm much less (~0.5).
 - Gestures: class c drives a subject-specific activation (fraction of max contraction) of
   each muscle: closing/flexion -> flexors, opening/extension -> extensors, pro/supination ->
   PT/SUP plus radial muscles; rest = tonic 2 % of every muscle.
@@ -24,7 +24,7 @@ Signal model (one line each; numbers are the defaults of :class:`SyntheticConfig
   the tonic level, then a sustained level wandering by ~8 % (two 0.2-1.5 Hz sinusoids).
 - Repetition variability: per-repetition intensity log-normal (sigma 15 %), per-repetition,
   per-muscle mix log-normal (sigma 10 %).
-- Amplitude: full contraction of a superficial muscle gives ~150-350 uV RMS right above it, so
+- Amplitude: full contraction of a superficial muscle gives ~200-450 uV RMS right above it, so
   gestures reach tens to a few hundred uV RMS after a 20-450 Hz band-pass.
 - Electrode noise: white, 1.5-4 uV RMS per channel.
 - Powerline: ``cfg.powerline`` hum, 3-20 uV amplitude with random phase per channel, plus a
@@ -42,8 +42,8 @@ Day-to-day shift (day k relative to day 0 of the same subject, every term scaled
   U(-0.4, 0.4) pitch.
 - Contact: per-channel gain log-normal (sigma 0.3), per-channel noise level log-normal
   (sigma 0.3), hum amplitude log-normal (sigma 0.5).
-- Faulty electrode: with probability 0.25 one dead channel (gain and noise x 0.01, flat near
-  zero), with probability 0.25 one noisy channel (+20-60 uV RMS broadband noise).
+- Faulty electrode: with probability ``fault_probability`` (0.25) one dead channel (its signal
+  x 0.01, flat near zero) and, independently, one noisy channel (+20-60 uV RMS broadband noise).
 - Fatigue / sweat: global EMG amplitude log-normal (sigma 0.15) and a spectral compression
   (``fl``, ``fh`` times 1 - U(0, 0.08)).
 - Motor strategy: each (gesture, muscle) activation drifts log-normally (sigma 0.2).
@@ -91,14 +91,14 @@ MANIFEST = "manifest.json"
 #: on an 8-column grid, 0 = proximal), depth (cm), spread d0 (cm), amplitude at full
 #: contraction right above the muscle (uV RMS).
 _MUSCLES: tuple[tuple[str, float, float, float, float, float], ...] = (
-    ("FCR", 0.5, 2.5, 0.8, 1.8, 250.0),  # flexor carpi radialis
-    ("FDS", 1.8, 5.0, 1.0, 2.0, 300.0),  # flexor digitorum superficialis (finger flexor, distal)
-    ("FCU", 3.3, 3.0, 0.8, 1.8, 250.0),  # flexor carpi ulnaris
-    ("PT", 0.9, 0.5, 1.2, 2.0, 200.0),  # pronator teres (proximal)
-    ("ECU", 4.6, 3.0, 0.8, 1.8, 250.0),  # extensor carpi ulnaris
-    ("EDC", 5.7, 5.0, 0.8, 2.0, 300.0),  # extensor digitorum communis (finger extensor, distal)
-    ("ECR", 6.6, 2.5, 0.8, 1.8, 250.0),  # extensor carpi radialis longus/brevis
-    ("SUP", 7.5, 0.5, 1.3, 2.0, 200.0),  # supinator / brachioradialis (proximal)
+    ("FCR", 0.5, 2.5, 0.8, 2.2, 300.0),  # flexor carpi radialis
+    ("FDS", 1.8, 5.0, 1.0, 2.5, 350.0),  # flexor digitorum superficialis (finger flexor, distal)
+    ("FCU", 3.3, 3.0, 0.8, 2.2, 300.0),  # flexor carpi ulnaris
+    ("PT", 0.9, 0.5, 1.2, 2.5, 250.0),  # pronator teres (proximal)
+    ("ECU", 4.6, 3.0, 0.8, 2.2, 300.0),  # extensor carpi ulnaris
+    ("EDC", 5.7, 5.0, 0.8, 2.5, 350.0),  # extensor digitorum communis (finger extensor, distal)
+    ("ECR", 6.6, 2.5, 0.8, 2.2, 300.0),  # extensor carpi radialis longus/brevis
+    ("SUP", 7.5, 0.5, 1.3, 2.5, 250.0),  # supinator / brachioradialis (proximal)
 )
 MUSCLE_NAMES: tuple[str, ...] = tuple(m[0] for m in _MUSCLES)
 
@@ -143,6 +143,8 @@ class SyntheticConfig:
         noise_uv: (low, high) electrode-noise RMS range in uV, log-uniform per channel.
         powerline_uv: (low, high) hum amplitude range in uV, log-uniform per channel.
         drift_uv: (low, high) baseline-drift amplitude range in uV, log-uniform per channel.
+        fault_probability: per shifted day, chance of one dead and (independently) of one noisy
+            channel, times ``shift`` (capped at 1).
         adc_bits: ADC resolution.
         adc_range_uv: ADC half range in uV (input range +-adc_range_uv).
 
@@ -168,6 +170,7 @@ class SyntheticConfig:
     noise_uv: tuple[float, float] = (1.5, 4.0)
     powerline_uv: tuple[float, float] = (3.0, 20.0)
     drift_uv: tuple[float, float] = (20.0, 150.0)
+    fault_probability: float = 0.25
     adc_bits: int = 16
     adc_range_uv: float = 16384.0
 
@@ -181,7 +184,7 @@ class SyntheticConfig:
             object.__setattr__(self, name, tuple(cast(v) for v in value))
         for name in ("n_subjects", "n_days", "n_classes", "n_repetitions", "seed", "sources_per_muscle", "adc_bits"):
             object.__setattr__(self, name, int(getattr(self, name)))
-        for name in ("repetition_s", "fs", "powerline", "shift", "pitch_cm", "emg_scale", "adc_range_uv"):
+        for name in ("repetition_s", "fs", "powerline", "shift", "pitch_cm", "emg_scale", "fault_probability", "adc_range_uv"):
             object.__setattr__(self, name, float(getattr(self, name)))
         self._validate()
 
@@ -201,6 +204,7 @@ class SyntheticConfig:
             ("pitch_cm", self.pitch_cm > 0, "a pitch > 0 cm"),
             ("sources_per_muscle", self.sources_per_muscle >= 1, "at least 1 sub-source per muscle"),
             ("emg_scale", self.emg_scale >= 0, "an EMG scale >= 0"),
+            ("fault_probability", 0 <= self.fault_probability <= 1, "a probability in [0, 1]"),
             ("adc_bits", 2 <= self.adc_bits <= 24, "between 2 and 24 bits (float32 must hold every level exactly)"),
             ("adc_range_uv", self.adc_range_uv > 0, "an ADC half range > 0 uV"),
         ]
@@ -357,8 +361,11 @@ def _day_shift(cfg: SyntheticConfig, subject: int, day: int, n_muscles: int) -> 
     u_dead, dead_ch, u_noisy, noisy_ch = rng.uniform(), rng.integers(n_ch), rng.uniform(), rng.integers(n_ch)
     noisy_uv = rng.uniform(20.0, 60.0)
     z_mix[0] = 0.0  # rest stays tonic
-    dead = int(dead_ch) if u_dead < min(1.0, 0.25 * s) else None
-    noisy = int(noisy_ch) if u_noisy < min(1.0, 0.25 * s) and noisy_ch != dead_ch else None
+    p_fault = min(1.0, cfg.fault_probability * s)
+    dead = int(dead_ch) if u_dead < p_fault else None
+    if noisy_ch == dead_ch:  # two faults never hit the same electrode
+        noisy_ch = (noisy_ch + 1) % n_ch
+    noisy = int(noisy_ch) if u_noisy < p_fault else None
     return _Shift(
         rotation_cm=s * rot * cfg.pitch_cm,
         axial_cm=s * axial * cfg.pitch_cm,
@@ -388,7 +395,8 @@ def _gain_matrix(cfg: SyntheticConfig, subj: _Subject, shift: _Shift) -> np.ndar
     d_col = ch_col[:, None] - (subj.cols + shift.axial_cm)[None, :]
     d2 = d_row**2 + d_col**2 + subj.depth**2
     d0 = subj.spread**2
-    return (1.0 + subj.depth**2 / d0) / (1.0 + d2 / d0)
+    # Exponent 1.5: far-field decay ~ d^-3, so the opposite side of the forearm sees little crosstalk.
+    return ((1.0 + subj.depth**2 / d0) / (1.0 + d2 / d0)) ** 1.5
 
 
 def _emg_sos(fl: float, fh: float, fs: float) -> np.ndarray:

@@ -1,0 +1,22 @@
+# deltacl defaults. The scenario is deliberately NOT in the defaults list: choose it with
+#   python -m deltacl +scenario=days
+defaults:
+  - dataset: synthetic
+  - preprocessing: zero_phase
+  - learner: rf_rlsc
+  - selection: none
+  - logger: tensorboard
+  - _self_
+
+seed: 0            # recorded in every result row; seeds the random features and the data
+progress: true     # progress bar while running
+checkpoints: true  # final model of every stream under <run folder>/checkpoints
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,2 @@
+# TensorBoard events under <run folder>/tensorboard: `tensorboard --logdir outputs`
+enabled: true

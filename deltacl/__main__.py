@@ -1,0 +1,5 @@
+"""``python -m deltacl +scenario=days`` (see :mod:`deltacl.app`)."""
+
+from deltacl.app import main
+
+main()

@@ -1,0 +1,95 @@
+"""``python -m deltacl +scenario=days``: the Hydra application.
+
+Config groups (``conf/``): ``dataset``, ``preprocessing``, ``learner``, ``selection``,
+``logger``, and ``scenario`` (not in the defaults: add it with ``+scenario=days``).
+Everything is instantiated and checked before any data is read, so a bad setting fails in
+a second with the key at fault.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from deltacl.errors import ConfigError, DeltaclError
+
+
+def config_dir() -> Path:
+    """The Hydra config folder: ``deltacl.conf`` when installed, else ``<repo>/conf``."""
+    try:
+        from importlib.resources import files
+
+        path = Path(str(files("deltacl.conf")))
+        if (path / "config.yaml").is_file():
+            return path
+    except ModuleNotFoundError:
+        pass
+    return Path(__file__).resolve().parent.parent / "conf"
+
+
+def available(group: str) -> list[str]:
+    return sorted(p.stem for p in (config_dir() / group).glob("*.yaml"))
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict:
+    """Instantiate, validate and run the configured study; returns the summary."""
+    from deltacl.loggers.tensorboard import TensorBoardLogger
+    from deltacl.report.table import per_day_table
+    from deltacl.scenarios.runner import StudyConfig, run_study
+    from deltacl.signal.normalize import NORM_SOURCES
+
+    if "scenario" not in cfg or cfg.scenario is None:
+        raise ConfigError("scenario", f"a scenario: add +scenario=<name>, one of {available('scenario')}")
+    norm_source = cfg.preprocessing.get("normalization", "calibration")
+    if norm_source not in NORM_SOURCES:
+        raise ConfigError("preprocessing.normalization", f"one of {list(NORM_SOURCES)}", norm_source)
+    if cfg.selection.name != "none":
+        raise ConfigError("selection", "selection=none (model selection is not part of this release)", cfg.selection.name)
+    scenario = instantiate(cfg.scenario)
+    chain = instantiate(cfg.preprocessing.chain)
+    dataset = instantiate(cfg.dataset)
+    make_learner = lambda: instantiate(cfg.learner)  # noqa: E731 - a fresh learner per stream
+    learner_name = make_learner().name
+    fs, powerline = getattr(dataset, "fs", None), getattr(dataset, "powerline", None)
+    if fs is not None and powerline is not None:  # datasets that know their rate up front
+        chain.filter_for(fs, powerline)  # raises on impossible band edges
+        chain.window_samples(fs)
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    logger = TensorBoardLogger(run_dir, enabled=bool(cfg.logger.enabled))
+    try:
+        summary = run_study(
+            dataset,
+            chain,
+            make_learner,
+            scenario,
+            run_dir,
+            StudyConfig(learner_name=learner_name, norm_source=norm_source, seed=int(cfg.seed), progress=bool(cfg.progress), checkpoints=bool(cfg.checkpoints)),
+            logger,
+        )
+    finally:
+        logger.close()
+    print(per_day_table(summary))
+    print(f"\nrun folder: {run_dir}")
+    return summary
+
+
+def _main(cfg: DictConfig) -> None:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        run(cfg, run_dir)
+    except DeltaclError as exc:
+        print(f"deltacl: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+def main() -> None:
+    hydra.main(config_path=str(config_dir()), config_name="config", version_base="1.3")(_main)()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""Run a study: dataset -> signal chain -> experiences -> learner streams -> results.
+
+Writes into the run folder: ``parts/`` and ``results.csv`` (tidy rows, see
+:mod:`deltacl.scenarios.store`), ``summary.json``, ``checkpoints/`` (final model of each
+stream, plain tensors), and TensorBoard events. Units already in ``parts/`` are skipped, so
+re-running the same command in the same folder resumes an interrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from deltacl.data.recording import Recording
+from deltacl.errors import DataFormatError
+from deltacl.learners.base import Learner
+from deltacl.loggers.tensorboard import TensorBoardLogger
+from deltacl.metrics import AccuracyMatrix
+from deltacl.scenarios.days import DaysScenario, order_name
+from deltacl.scenarios.experiences import DaySplits, experiences_for_order
+from deltacl.scenarios.store import ResultStore, UnitKey, atomic_write_text
+from deltacl.signal.chain import SignalChain
+
+
+class Dataset(Protocol):
+    def subjects(self) -> list[str]: ...
+    def load_subject(self, subject: str) -> list[Recording]: ...
+
+
+@dataclass
+class StudyConfig:
+    """What a study needs besides its components."""
+
+    learner_name: str
+    norm_source: str = "calibration"
+    seed: int = 0
+    progress: bool = True
+    checkpoints: bool = True
+
+
+def check_days_consistent(recordings: list[Recording]) -> None:
+    """All days of a subject must share fs, powerline, channel count and class names."""
+    if not recordings:
+        raise DataFormatError("<dataset>", "days", "at least one day per subject", "none")
+    first = recordings[0]
+    for rec in recordings[1:]:
+        for field, a, b in (
+            ("fs", first.fs, rec.fs),
+            ("powerline", first.powerline, rec.powerline),
+            ("channels", first.n_channels, rec.n_channels),
+            ("class_names", first.class_names, rec.class_names),
+        ):
+            if a != b:
+                raise DataFormatError(rec.source, field, f"the same value on every day of subject {rec.subject} ({first.source}: {a})", b)
+
+
+def run_study(
+    dataset: Dataset,
+    chain: SignalChain,
+    make_learner: Callable[[], Learner],
+    scenario: DaysScenario,
+    run_dir: str | Path,
+    config: StudyConfig,
+    logger: TensorBoardLogger | None = None,
+) -> dict:
+    """Run every subject x order x setting; returns the summary (also in ``summary.json``)."""
+    run_dir = Path(run_dir)
+    store = ResultStore(run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    torch.manual_seed(config.seed)
+    subjects = dataset.subjects()
+    timings: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+    hparams: dict = {}
+    started = time.perf_counter()
+    bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
+    for subject in subjects:
+        recordings = dataset.load_subject(subject)
+        check_days_consistent(recordings)
+        n_classes = recordings[0].n_classes
+        orders = scenario.orders_for(len(recordings))
+        pending = [
+            (order, setting)
+            for order in orders
+            for setting in scenario.settings
+            if not store.done(UnitKey(subject, order_name(order), setting, config.learner_name))
+        ]
+        bar.total = (bar.total or 0) + len(orders) * len(scenario.settings)
+        bar.update(len(orders) * len(scenario.settings) - len(pending))
+        if not pending:
+            continue
+        days = [DaySplits.from_windows(chain.features(rec), scenario.calibration_repetitions, n_classes) for rec in recordings]
+        del recordings
+        for order in orders:
+            settings = [s for o, s in pending if o == order]
+            if not settings:
+                continue
+            experiences = experiences_for_order(days, order, config.norm_source)
+            for setting in settings:
+                name = order_name(order)
+                bar.set_postfix_str(f"{subject} {setting} {name}")
+                meta = {
+                    "n_classes": n_classes,
+                    "row": {"subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed},
+                }
+                result = scenario.run_stream(experiences, setting, make_learner, name, meta)
+                store.write(UnitKey(subject, name, setting, config.learner_name), result.rows)
+                hparams = result.learner.hyperparameters()
+                for k, v in result.timings.items():
+                    timings[setting][k] += v
+                if config.checkpoints:
+                    save_checkpoint(ckpt_dir / f"{subject}__{name}__{setting}.pt", result.learner, experiences[-1], chain, config)
+                if logger is not None:
+                    logger.log_stream(config.learner_name, setting, subject, name, result.matrix, list(order))
+                bar.update(1)
+    bar.close()
+    store.consolidate()
+    summary = summarize(store.rows(), config, chain, scenario, hparams, timings, time.perf_counter() - started)
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    if logger is not None:
+        metrics = {f"{s}/average_accuracy": v["average_accuracy"] for s, v in summary["settings"].items()}
+        metrics.update({f"{s}/backward_transfer": v["backward_transfer"] for s, v in summary["settings"].items()})
+        metrics.update({f"{s}/forward_transfer": v["forward_transfer"] for s, v in summary["settings"].items()})
+        logger.log_hparams({"learner": config.learner_name, **hparams, "norm_source": config.norm_source, "filter_mode": chain.mode}, metrics)
+    return summary
+
+
+def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig) -> None:
+    """Final model of a stream with the normalization statistics it was last used with."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "learner": learner.name,
+        "state": learner.state_dict(),
+        "norm_min": last.stats.minimum.clone(),
+        "norm_max": last.stats.maximum.clone(),
+        "norm_source": config.norm_source,
+        "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in chain.describe().items()},
+    }
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def matrices_from_rows(rows: list[dict]) -> dict[tuple[str, str, str, str], AccuracyMatrix]:
+    """Accuracy matrix of each (subject, order, setting, learner) from tidy rows."""
+    cells: dict[tuple, dict[tuple[int, int], list[float]]] = defaultdict(lambda: defaultdict(list))
+    n_classes: dict[tuple, int] = {}
+    for row in rows:
+        key = (row["subject"], row["order"], row["setting"], row["learner"])
+        cells[key][(int(row["step"]), int(row["day_position"]))].append(float(row["accuracy"]))
+        n_classes[key] = int(row["n_classes"])
+    out = {}
+    for key, grid in cells.items():
+        t = 1 + max(i for i, _ in grid)
+        values = np.zeros((t, t))
+        for (i, j), accs in grid.items():
+            values[i, j] = float(np.mean(accs))
+        out[key] = AccuracyMatrix.from_array(values, chance=1.0 / n_classes[key])
+    return out
+
+
+def summarize(rows: list[dict], config: StudyConfig, chain: SignalChain, scenario: DaysScenario, hparams: dict, timings: dict, elapsed: float) -> dict:
+    """Per setting: per-day accuracy (mean over streams), ACC, BWT, FWT; plus the run facts."""
+    matrices = matrices_from_rows(rows)
+    settings: dict[str, dict] = {}
+    for setting in scenario.settings:
+        chosen = [m for (s, o, st, l), m in matrices.items() if st == setting]
+        if not chosen:
+            continue
+        per_day = np.mean([m.per_day for m in chosen], axis=0)
+        settings[setting] = {
+            "per_day": per_day.tolist(),
+            "per_day_std": np.std([m.per_day for m in chosen], axis=0).tolist(),
+            "average_accuracy": float(np.mean([m.average_accuracy for m in chosen])),
+            "backward_transfer": float(np.mean([m.backward_transfer for m in chosen])),
+            "forward_transfer": float(np.mean([m.forward_transfer for m in chosen])),
+            "streams": len(chosen),
+        }
+    return {
+        "learner": config.learner_name,
+        "hyperparameters": hparams,
+        "norm_source": config.norm_source,
+        "preprocessing": chain.describe(),
+        "calibration_repetitions": scenario.calibration_repetitions,
+        "test_split": f"repetitions after the first {scenario.calibration_repetitions} of each class, identical for every setting",
+        "seed": config.seed,
+        "settings": settings,
+        "timings": {k: dict(v) for k, v in timings.items()},
+        "elapsed_s": elapsed,
+        "rows": len(rows),
+    }
+
