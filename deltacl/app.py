@@ -13,6 +13,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
@@ -52,13 +53,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         raise ConfigError("selection", "selection=none (model selection is not part of this release)", cfg.selection.name)
     scenario = instantiate(cfg.scenario)
     chain = instantiate(cfg.preprocessing.chain)
-    dataset = instantiate(cfg.dataset)
     make_learner = lambda: instantiate(cfg.learner)  # noqa: E731 - a fresh learner per stream
-    learner_name = make_learner().name
-    fs, powerline = getattr(dataset, "fs", None), getattr(dataset, "powerline", None)
-    if fs is not None and powerline is not None:  # datasets that know their rate up front
-        chain.filter_for(fs, powerline)  # raises on impossible band edges
-        chain.window_samples(fs)
+    learner_name = make_learner().name  # constructing one validates its hyperparameters
+    fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
+    if fs is not None and powerline is not None:  # datasets whose rate is configured up front
+        chain.filter_for(float(fs), float(powerline))  # raises on impossible band edges
+        chain.window_samples(float(fs))
+    dataset = instantiate(cfg.dataset)
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     logger = TensorBoardLogger(run_dir, enabled=bool(cfg.logger.enabled))
     try:
@@ -85,6 +86,12 @@ def _main(cfg: DictConfig) -> None:
     except DeltaclError as exc:
         print(f"deltacl: error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except InstantiationException as exc:  # a component refused its config values
+        cause = exc.__cause__ or exc
+        if isinstance(cause, DeltaclError | ValueError | TypeError):
+            print(f"deltacl: error: {cause}", file=sys.stderr)
+            sys.exit(2)
+        raise
 
 
 def main() -> None:

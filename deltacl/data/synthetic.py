@@ -18,12 +18,12 @@ Signal model (one line each; numbers are the defaults of :class:`SyntheticConfig
   each muscle: closing/flexion -> flexors, opening/extension -> extensors, pro/supination ->
   PT/SUP plus radial muscles; rest = tonic 2 % of every muscle.
 - Muscle signal: white noise shaped by the Shwedyk/Lowery EMG spectrum
-  ``f^2 / ((f^2 + fl^2)(f^2 + fh^2)^2)`` (peak ~100-130 Hz), then 20 Hz high-pass and a
+  ``f^2 / ((f^2 + fl^2)(f^2 + fh^2)^2)`` (fl 75-110 Hz, fh ~2 fl: peak ~80-120 Hz), then 20 Hz high-pass and a
   0.45 fs (<= 450 Hz) anti-alias low-pass; scaled to unit RMS.
 - Envelope: each repetition starts at movement onset: raised-cosine rise over 100-300 ms from
-  the tonic level, then a sustained level wandering by ~8 % (two 0.2-1.5 Hz sinusoids).
-- Repetition variability: per-repetition intensity log-normal (sigma 15 %), per-repetition,
-  per-muscle mix log-normal (sigma 10 %).
+  the tonic level, then a sustained level wandering by ~15 % (two 0.2-1.5 Hz sinusoids).
+- Repetition variability: per-repetition intensity log-normal (sigma 0.2), per-repetition,
+  per-muscle mix log-normal (sigma 0.2).
 - Amplitude: full contraction of a superficial muscle gives ~200-450 uV RMS right above it, so
   gestures reach tens to a few hundred uV RMS after a 20-450 Hz band-pass.
 - Electrode noise: white, 1.5-4 uV RMS per channel.
@@ -46,7 +46,9 @@ Day-to-day shift (day k relative to day 0 of the same subject, every term scaled
   x 0.01, flat near zero) and, independently, one noisy channel (+20-60 uV RMS broadband noise).
 - Fatigue / sweat: global EMG amplitude log-normal (sigma 0.15) and a spectral compression
   (``fl``, ``fh`` times 1 - U(0, 0.08)).
-- Motor strategy: each (gesture, muscle) activation drifts log-normally (sigma 0.2).
+- Motor strategy: each (gesture, muscle) activation drifts log-normally (sigma 0.35).
+- Calibration (seed 0, 1 kHz, 200 ms RMS windows, per-day min-max): 1-NN trained on day 0
+  reps 1-2 scores ~0.97-0.99 on day 0 reps 3-10 and ~0.6-0.97 (mean ~0.85) on later days.
 
 Determinism: every draw comes from ``np.random.default_rng(SeedSequence((seed, subject, day,
 purpose)))``, so one day generated alone equals that day of a full run, and the same config
@@ -117,6 +119,20 @@ _ACTIVATION = np.array(
     ],
     dtype=np.float64,
 )
+
+# Variability (standard deviations of log-normal factors unless said otherwise).
+_REP_INTENSITY_SD = 0.20  # repetition-to-repetition contraction intensity
+_REP_MIX_SD = 0.20  # repetition-to-repetition muscle mix
+_WANDER = 0.15  # RMS wander of the sustained level within a repetition
+# Day-to-day shift at cfg.shift = 1.
+_ROTATION_PITCH = 1.0  # max |rotation| around the forearm, in pitches (uniform)
+_AXIAL_PITCH = 0.4  # max |shift| along the forearm, in pitches (uniform)
+_CONTACT_SD = 0.3  # per-channel contact gain
+_NOISE_SD = 0.3  # per-channel electrode noise level
+_HUM_SD = 0.5  # powerline amplitude
+_AMPLITUDE_SD = 0.15  # global EMG amplitude (fatigue, sweat)
+_COMPRESSION_MAX = 0.08  # max relative drop of the spectral corner frequencies (uniform)
+_MIX_DRIFT_SD = 0.35  # per (gesture, muscle) activation
 
 # Purposes of the independent random streams (the last word of each SeedSequence).
 _SUBJECT, _EXTRA_CLASSES, _SHIFT, _SOURCES, _ENVELOPE, _MEASUREMENT = range(1, 7)
@@ -290,7 +306,7 @@ def _subject_model(cfg: SyntheticConfig, subject: int) -> _Subject:
     depth = table[:, 2] * np.exp(rng.normal(0, 0.15, n_m))
     spread = table[:, 3] * np.exp(rng.normal(0, 0.15, n_m))
     amplitude = table[:, 4] * np.exp(rng.normal(0, 0.25, n_m)) * cfg.emg_scale
-    fl = rng.uniform(80.0, 120.0, n_m)
+    fl = rng.uniform(75.0, 110.0, n_m)
     fh = 2.0 * fl * rng.uniform(0.9, 1.1, n_m)
     # Sub-sources: spread along the muscle's length (the axis), a little around it.
     along = np.linspace(-1.0, 1.0, k) * cfg.pitch_cm if k > 1 else np.zeros(1)
@@ -353,11 +369,11 @@ def _day_shift(cfg: SyntheticConfig, subject: int, day: int, n_muscles: int) -> 
     s = cfg.shift if day > 0 else 0.0
     n_ch = cfg.n_channels
     # Draw everything first (fixed stream order), scale by s afterwards.
-    rot, axial = rng.uniform(-1.0, 1.0), rng.uniform(-0.4, 0.4)
-    z_contact, z_noise = rng.normal(0, 0.3, n_ch), rng.normal(0, 0.3, n_ch)
-    z_hum, z_amp = rng.normal(0, 0.5), rng.normal(0, 0.15)
-    u_spec = rng.uniform(0.0, 0.08)
-    z_mix = rng.normal(0, 0.2, (cfg.n_classes, n_muscles))
+    rot, axial = _ROTATION_PITCH * rng.uniform(-1, 1), _AXIAL_PITCH * rng.uniform(-1, 1)
+    z_contact, z_noise = _CONTACT_SD * rng.standard_normal(n_ch), _NOISE_SD * rng.standard_normal(n_ch)
+    z_hum, z_amp = _HUM_SD * rng.standard_normal(), _AMPLITUDE_SD * rng.standard_normal()
+    u_spec = _COMPRESSION_MAX * rng.uniform()
+    z_mix = _MIX_DRIFT_SD * rng.standard_normal((cfg.n_classes, n_muscles))
     u_dead, dead_ch, u_noisy, noisy_ch = rng.uniform(), rng.integers(n_ch), rng.uniform(), rng.integers(n_ch)
     noisy_uv = rng.uniform(20.0, 60.0)
     z_mix[0] = 0.0  # rest stays tonic
@@ -434,8 +450,8 @@ def _envelope(cfg: SyntheticConfig, subj: _Subject, shift: _Shift, subject: int,
     c, r, n_len = cfg.n_classes, cfg.n_repetitions, cfg.repetition_samples
     n_m = subj.activation.shape[1]
     t = np.arange(n_len) / cfg.fs  # (L,)
-    intensity = np.exp(rng.normal(0, 0.15, (c, r, 1)))
-    mix = np.exp(rng.normal(0, 0.10, (c, r, n_m)))
+    intensity = np.exp(_REP_INTENSITY_SD * rng.standard_normal((c, r, 1)))
+    mix = np.exp(_REP_MIX_SD * rng.standard_normal((c, r, n_m)))
     rise = rng.uniform(0.1, 0.3, (c, r, 1))
     freq = rng.uniform(0.2, 1.5, (c, r, n_m, 2))
     phase = rng.uniform(0, 2 * np.pi, (c, r, n_m, 2))
@@ -444,8 +460,8 @@ def _envelope(cfg: SyntheticConfig, subj: _Subject, shift: _Shift, subject: int,
     onset = np.minimum(t[None, None, :] / rise, 1.0)  # (c, r, L)
     ramp = 0.5 - 0.5 * np.cos(np.pi * onset)
     ramp[0] = 1.0
-    # Slow wander (~8 %) of the sustained level: sum of two sinusoids, cheap to evaluate.
-    wander = 1.0 + 0.08 / np.sqrt(2) * np.sin(2 * np.pi * freq[:, :, None, :, :] * t[None, None, :, None, None] + phase[:, :, None]).sum(-1)
+    # Slow wander (~15 %) of the sustained level: sum of two sinusoids, cheap to evaluate.
+    wander = 1.0 + _WANDER / np.sqrt(2) * np.sin(2 * np.pi * freq[:, :, None, :, :] * t[None, None, :, None, None] + phase[:, :, None]).sum(-1)
     base = _TONIC * mix  # the contraction starts from the tonic level
     env = base[:, :, None, :] + (level - base)[:, :, None, :] * ramp[..., None] * wander  # (c, r, L, M)
     return np.maximum(env, 0.0).reshape(c * r * n_len, n_m).astype(np.float32)

@@ -1,8 +1,35 @@
 """Exact updates of an upper Cholesky factor ``A = R^T R`` (float64).
 
-Two updates keep ``R`` the factor of ``A' = beta * A + X^T X`` (``beta`` = forgetting factor):
+Everything here keeps ``R`` (or an exact implicit form of it) the factor of
+``A' = beta * A + X^T X`` (``beta`` = forgetting factor), in torch only.
 
-* :func:`rank_one_update` — one sample, ``O(m^2)``, **without a Python loop over columns**.
+* :class:`DeferredFactor` — the per-sample (streaming) path. It keeps the factor ``R0`` of the
+  last refresh, the exact Gram ``A0 = R0^T R0`` when known, and the samples since then as
+  ``j`` rows ``U (j, m)``, so that::
+
+      A = s * (A0 + U^T U),      A^{-1} = (A0^{-1} - K^T K) / s,
+
+  with ``s`` the product of the forgetting factors since the refresh (each row of ``U`` is
+  ``x / sqrt(s_at_arrival)``) and ``K (j, m)`` the Woodbury correction in product form. A new
+  sample ``u = x / sqrt(s)`` costs two triangular solves with ``R0`` and two ``(j, m)``
+  mat-vecs::
+
+      h = A0^{-1} u                       (R0^T p = u, R0 h = p)
+      q = h - K^T (K u)                   (= M^{-1} u, M = A0 + U^T U before the sample)
+      delta = 1 + u^T q                   (>= 1: never breaks down)
+      K <- [K; q^T / sqrt(delta)]         (Sherman-Morrison on M, in product form)
+      gain = A'^{-1} x = q / (delta * sqrt(s))
+
+  and the learner sets ``W += gain (e_y - W^T x)^T``. Every ``capacity`` samples (and on any
+  read of the factor) the buffer is *folded*: ``R0 <- chol(s * (A0 + U^T U))`` with one
+  ``(j, m)`` Gram product and one LAPACK Cholesky, and the Gram kept for the next fold.
+  Cost at m = 500, j <= 64: median ~2 triangular solves per sample instead of ~5 passes over
+  the full ``(m, m)`` matrix; one fold (~1.5 ms) per ``capacity`` samples.
+  Numerics: nothing accumulates across folds — each fold re-factors the exactly summed Gram,
+  which is how batch RLSC forms it, and ``K`` only lives ``capacity`` samples, each step a
+  Sherman-Morrison downdate whose denominator is ``>= 1``. ``s`` is folded away before it
+  can underflow (``beta^j`` below ``1e-30``).
+* :func:`rank_one_update` — one sample applied to ``R`` itself, ``O(m^2)``, loop-free.
   With ``p = R^{-T} x`` we have ``A' = R^T (I + p p^T) R``. The Cholesky factor of
   ``I + p p^T`` is semiseparable, ``L = diag(d) + strictly_lower(p beta^T)``, with
   ``1/sigma_j = 1 + sum_{i<=j} p_i^2``, ``d_j = sqrt(sigma_{j-1} / sigma_j)`` and
@@ -11,13 +38,14 @@ Two updates keep ``R`` the factor of ``A' = beta * A + X^T X`` (``beta`` = forge
 
       R'[j, :] = d_j R[j, :] + beta_j * sum_{i>j} p_i R[i, :]
 
-  and the tail sums are one cumulative sum over rows. Every step is a BLAS-2 or vectorized
-  pass, so at m = 500 it runs in a fraction of the time of a column-by-column Givens sweep.
-* :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``
-  (``O(k m^2 + m^3)``), which beats ``k`` rank-one updates once ``k`` exceeds a few samples
-  at ``m`` in the hundreds (see ``bench/``).
+  and the tail sums are one cumulative sum over rows (~5 passes over ``R``; memory-bound,
+  ~0.6 ms at m = 500, hence :class:`DeferredFactor` for streaming).
+* :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``. Only
+  the upper triangle of the Gram is formed, block column by block column, skipping the zero
+  lower part of ``R`` (:func:`gram_upper`): ``~k m^2 + 2 m^3 / 3`` flops instead of
+  ``2 (k + m) m^2``; a known exact Gram (``gram=``) skips ``R^T R`` altogether.
 
-Both are exact in exact arithmetic; the tests check them against a batch factorization.
+All are exact in exact arithmetic; the tests check them against a batch factorization.
 
 Example:
     >>> m = 4
@@ -28,11 +56,20 @@ Example:
     >>> r1, gain = rank_one_update(r, x)
     >>> bool(torch.allclose(r1.T @ r1, a + torch.outer(x, x)))
     True
+    >>> lazy = DeferredFactor(r, capacity=8)
+    >>> gain2 = lazy.push(x)
+    >>> bool(torch.allclose(gain2, gain)) and bool(torch.allclose(lazy.factor(), r1))
+    True
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
+
+#: fold the deferred buffer before the accumulated forgetting scale gets this small.
+_MIN_SCALE = 1e-30
 
 
 def rank_one_update(
@@ -68,17 +105,60 @@ def rank_one_update(
     return result, gain
 
 
-def rank_k_update(r: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
-    """Upper factor of ``beta * R^T R + X^T X`` for ``x: (k, m)``."""
-    gram = r.T @ r
-    if beta != 1.0:
-        gram.mul_(beta)
-    gram.addmm_(x.T, x)
-    return cholesky_upper(gram)
+def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0, block: int = 128) -> torch.Tensor:
+    """``beta * R^T R + X^T X`` on and above the diagonal blocks, for ``r: (m, m)`` upper.
+
+    Block column ``[c0, c1)`` of the upper part needs only rows ``< c1`` of ``R`` (the rest is
+    zero), so ``R^T R`` costs ``~2 m^3 / 3`` flops instead of ``2 m^3``, and ``X^T X`` about
+    half of a full product. Entries strictly below the diagonal blocks are zero, not the
+    symmetric values: use the result only where the upper triangle is read, e.g.
+    :func:`cholesky_upper`.
+
+    Args:
+        r: ``(m, m)`` upper-triangular factor.
+        x: ``(k, m)`` new samples, or ``None`` for ``beta * R^T R`` alone.
+        beta: weight of ``R^T R``.
+        block: block-column width (128 measured best at m = 500 on 2 cores).
+    Returns:
+        ``(m, m)`` with the upper triangle (and the diagonal blocks) of the Gram.
+    """
+    m = r.shape[0]
+    gram = torch.zeros(m, m, dtype=r.dtype)
+    for c0 in range(0, m, block):
+        c1 = min(m, c0 + block)
+        part = torch.mm(r[:c1, :c1].T, r[:c1, c0:c1])
+        if beta != 1.0:
+            part.mul_(beta)
+        if x is not None:
+            part.addmm_(x[:, :c1].T, x[:, c0:c1])
+        gram[:c1, c0:c1] = part
+    return gram
+
+
+def rank_k_update(r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, gram: torch.Tensor | None = None) -> torch.Tensor:
+    """Upper factor of ``beta * R^T R + X^T X`` for ``x: (k, m)``.
+
+    Args:
+        r: ``(m, m)`` upper factor of the old information.
+        x: ``(k, m)`` new samples.
+        beta: forgetting factor.
+        gram: optional exact ``R^T R (m, m)`` (only its upper triangle is read; not modified),
+            which skips forming it from ``r``.
+    Returns:
+        ``(m, m)`` upper factor, strictly lower triangle exactly zero.
+    """
+    if gram is None:
+        return cholesky_upper(gram_upper(r, x, beta))
+    new = torch.addmm(gram, x.T, x, beta=beta)
+    return cholesky_upper(new)
 
 
 def cholesky_upper(a: torch.Tensor) -> torch.Tensor:
-    """Upper factor of a symmetric positive-definite ``a: (m, m)``; a clear error otherwise."""
+    """Upper factor of a symmetric positive-definite ``a: (m, m)``; a clear error otherwise.
+
+    Only the upper triangle of ``a`` is read (LAPACK ``potrf``), so a Gram whose lower part
+    was never formed (:func:`gram_upper`) is fine.
+    """
     r, info = torch.linalg.cholesky_ex(a, upper=True)
     if int(info) != 0:
         raise FloatingPointError(
@@ -91,3 +171,101 @@ def cholesky_upper(a: torch.Tensor) -> torch.Tensor:
 def solve(r: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``(R^T R)^{-1} b`` for ``b: (m, c)`` by two triangular solves."""
     return torch.cholesky_solve(b, r, upper=True)
+
+
+def solve_vector(r: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``(R^T R)^{-1} x`` for ``x: (m,)``: two BLAS-2 triangular solves.
+
+    ``torch.cholesky_solve`` on one right-hand side measured ~3x slower than this at m = 500.
+    """
+    p = torch.linalg.solve_triangular(r, x[None, :], upper=True, left=False)  # p R = x^T, p: (1, m)
+    return torch.linalg.solve_triangular(r, p.T, upper=True)[:, 0]
+
+
+class DeferredFactor:
+    """Exact ``A = s (R0^T R0 + U^T U)`` with the samples since the last refresh kept aside.
+
+    See the module docstring for the method. ``push`` returns ``A'^{-1} x`` for the weight
+    update; :meth:`factor` folds the buffer and returns the upper factor of ``A``.
+
+    Args:
+        r0: ``(m, m)`` upper factor with positive diagonal (kept by reference, not modified).
+        capacity: ``J``, samples kept before :attr:`full` asks for a fold.
+        gram: optional exact ``R0^T R0 (m, m)`` (upper triangle read); saves ``R0^T R0`` at
+            the first fold. The object takes ownership (it is updated in place).
+    """
+
+    def __init__(self, r0: torch.Tensor, capacity: int = 64, gram: torch.Tensor | None = None) -> None:
+        if capacity < 1:
+            raise ValueError(f"DeferredFactor: capacity must be >= 1, got {capacity}")
+        m = r0.shape[0]
+        self.r0 = r0
+        self.gram = gram
+        self.capacity = int(capacity)
+        self.samples = torch.empty(self.capacity, m, dtype=r0.dtype)  # U: (J, m), rows x / sqrt(s_i)
+        self.correction = torch.empty(self.capacity, m, dtype=r0.dtype)  # K: (J, m)
+        self.count = 0
+        self.scale = 1.0  # s
+
+    @property
+    def full(self) -> bool:
+        """Whether the buffer holds ``capacity`` samples (the caller should fold)."""
+        return self.count >= self.capacity
+
+    @property
+    def pending(self) -> int:
+        """Samples not yet folded into ``r0``."""
+        return self.count
+
+    def forget(self, beta: float) -> None:
+        """``A <- beta A`` (O(1): only the scale changes)."""
+        if beta != 1.0:
+            if self.scale * beta < _MIN_SCALE:
+                self.fold()
+            self.scale *= beta
+
+    def push(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
+        """``A <- beta A + x x^T``; returns the gain ``A^{-1} x (m,)`` with the new ``A``.
+
+        ``x: (m,)`` float64. Folds first when the buffer is full.
+        """
+        if self.full:
+            self.fold()
+        self.forget(beta)
+        root = math.sqrt(self.scale)
+        u = x / root if self.scale != 1.0 else x
+        q = solve_vector(self.r0, u)
+        j = self.count
+        if j:
+            k = self.correction[:j]
+            q = torch.addmv(q, k.T, torch.mv(k, u), alpha=-1.0)
+        delta = 1.0 + float(torch.dot(u, q))
+        torch.mul(q, 1.0 / math.sqrt(delta), out=self.correction[j])
+        self.samples[j] = u
+        self.count = j + 1
+        return q.mul_(1.0 / (delta * root))
+
+    def factor(self) -> torch.Tensor:
+        """Upper factor ``(m, m)`` of the current ``A`` (folds the buffer if needed)."""
+        if self.count:
+            self.fold()
+        elif self.scale != 1.0:  # only forgotten: chol(s A0) = sqrt(s) R0
+            self.r0 = self.r0 * math.sqrt(self.scale)
+            if self.gram is not None:
+                self.gram.mul_(self.scale)
+            self.scale = 1.0
+        return self.r0
+
+    def fold(self) -> torch.Tensor:
+        """``R0 <- chol(s (A0 + U^T U))``; empties the buffer. Returns the new ``R0``."""
+        gram = self.gram if self.gram is not None else gram_upper(self.r0)
+        if self.count:
+            u = self.samples[: self.count]
+            gram.addmm_(u.T, u)
+        if self.scale != 1.0:
+            gram.mul_(self.scale)
+        self.r0 = cholesky_upper(gram)
+        self.gram = gram
+        self.count = 0
+        self.scale = 1.0
+        return self.r0

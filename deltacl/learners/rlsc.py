@@ -20,12 +20,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numbers
+
 import numpy as np
 import torch
 from torch import nn
 
 from deltacl.learners.base import Learner, merge_classes, one_hot
-from deltacl.learners.cholesky import cholesky_upper, rank_k_update, rank_one_update, solve
+from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, rank_k_update, solve
 
 _F64 = torch.float64
 
@@ -56,6 +58,9 @@ class RLSC(Learner):
 
     name = "rlsc"
     update_rule = "exact"
+    #: ``J``: samples from ``learn_one`` kept in the deferred buffer before a fold (see
+    #: :class:`~deltacl.learners.cholesky.DeferredFactor`); 64 measured best at m = 500.
+    fold_every: int = 64
 
     def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8) -> None:
         super().__init__()
@@ -121,11 +126,10 @@ class RLSC(Learner):
     def update(self, x: torch.Tensor, y: torch.Tensor) -> "RLSC":
         """Exact update with a block ``x: (k, d)``; before any fit it starts from ``R0``."""
         x, y = self._check_xy(x, y)
-        if self.factor is None:
+        if self._deferred is None:
             self.reset(x.shape[1])
         if x.shape[0] < self.rank_one_below:
-            for xi, yi in zip(x, y):
-                self._learn_one(self.transform(xi[None])[0], int(yi))
+            self._learn_block(self.transform(x), y)
             return self
         phi = self.transform(x)
         self._add_classes(y)
@@ -138,28 +142,91 @@ class RLSC(Learner):
         return self
 
     def learn_one(self, x: torch.Tensor, y: int) -> "RLSC":
-        """Rank-one update with one sample ``x: (d,)`` of label ``y``; ``O(m^2)``."""
-        xx, yy = self._check_xy(x[None], torch.tensor([int(y)]))
-        if self.factor is None:
+        """Exact update with one sample ``x: (d,)`` of label ``y``; ``O(m^2)``.
+
+        Uses the deferred factor (two triangular solves and ``O(m J)`` work; a fold every
+        :attr:`fold_every` samples); the weights are ready to predict on return.
+        """
+        label = self._check_label(y)
+        if not isinstance(x, torch.Tensor):
+            raise TypeError(f"{type(self).__name__}: x must be a torch.Tensor, got {type(x).__name__}")
+        if x.ndim != 1:
+            raise ValueError(f"{type(self).__name__}: learn_one takes one sample x of shape (d,), got {tuple(x.shape)}")
+        xx = self._check_x(x[None])
+        if self._deferred is None:  # not `self.factor`: reading it folds the buffer
             self.reset(xx.shape[1])
-        self._learn_one(self.transform(xx)[0], int(yy[0]))
+        self._learn_one(self.transform(xx)[0], label)
         return self
 
-    def _learn_one(self, phi: torch.Tensor, y: int) -> None:
-        self._add_classes(torch.tensor([y]))
-        if self._buffers is None:
-            self._buffers = (torch.empty_like(self.factor), torch.empty_like(self.factor))
-        old = self.factor
-        self.factor, gain = rank_one_update(old, phi, self.forgetting, self._buffers)
-        self._buffers = (old, self._buffers[1])
-        column = int(torch.searchsorted(self.classes, torch.tensor(y)))
-        if self.forgetting != 1.0:
-            self.targets.mul_(self.forgetting)
+    def _learn_block(self, phi: torch.Tensor, y: torch.Tensor) -> None:
+        """Small block ``phi: (k, m)`` sample by sample; forgetting applied once for the block."""
+        self._add_classes(y)
+        for i, label in enumerate(y.tolist()):
+            self._learn_one(phi[i], label, self.forgetting if i == 0 else 1.0)
+
+    def _learn_one(self, phi: torch.Tensor, y: int, beta: float | None = None) -> None:
+        """``A <- beta A + phi phi^T``, ``b <- beta b + phi e_y^T``, ``W <- A^{-1} b`` for ``phi: (m,)``.
+
+        ``W += gain (e_y - W^T phi)^T`` with ``gain = A^{-1} phi`` is exact (Sherman-Morrison,
+        forgetting included); each fold recomputes ``W = R^{-1} R^{-T} b`` from scratch.
+        """
+        beta = self.forgetting if beta is None else beta
+        column = self._column(y)
+        deferred = self._deferred
+        gain = deferred.push(phi, beta)
+        if beta != 1.0:
+            self.targets.mul_(beta)
         self.targets[:, column].add_(phi)
-        residual = -(phi @ self.weights)
+        residual = torch.mv(self.weights.T, phi).neg_()
         residual[column] += 1.0
-        self.weights.add_(torch.outer(gain, residual))
+        self.weights.addr_(gain, residual)
         self.n_seen += 1
+        if deferred.full:
+            self._fold()
+
+    def _column(self, y: int) -> int:
+        """Column of label ``y`` in :attr:`classes`, adding the class if new (cached lookup)."""
+        if self.__dict__.get("_columns_of") is not self.classes:
+            self._columns = {int(c): i for i, c in enumerate(self.classes.tolist())}
+            self._columns_of = self.classes
+        column = self._columns.get(y)
+        if column is None:
+            self._add_classes(torch.tensor([y]))
+            return self._column(y)
+        return column
+
+    def _check_label(self, y: object) -> int:
+        """One label: a Python/NumPy integer or a 0-d integer tensor, ``>= 0``."""
+        if isinstance(y, torch.Tensor):
+            if y.numel() != 1 or y.ndim > 1 or y.dtype.is_floating_point or y.dtype == torch.bool or y.is_complex():
+                raise TypeError(f"{type(self).__name__}: y must be one integer label, got a {y.dtype} tensor of shape {tuple(y.shape)}")
+            y = int(y)
+        elif isinstance(y, (bool, np.bool_)) or not isinstance(y, numbers.Integral):
+            raise TypeError(f"{type(self).__name__}: y must be one integer label, got {type(y).__name__} {y!r}")
+        label = int(y)
+        if label < 0:
+            raise ValueError(f"{type(self).__name__}: labels must be >= 0, got {label}")
+        return label
+
+    # -- the factor: R0 of the last fold plus the samples deferred since ---------------------
+    @property
+    def factor(self) -> torch.Tensor | None:
+        """Upper Cholesky factor ``R (m, m)`` of ``A``; folds samples deferred by ``learn_one``."""
+        deferred = self.__dict__.get("_deferred")
+        if deferred is None:
+            return None
+        if deferred.pending or deferred.scale != 1.0:
+            self._fold()
+        return deferred.r0
+
+    @factor.setter
+    def factor(self, r: torch.Tensor | None) -> None:
+        self._deferred = None if r is None else DeferredFactor(r, self.fold_every)
+
+    def _fold(self) -> None:
+        """Fold the deferred samples into ``R`` and recompute ``W`` from ``R`` and ``b``."""
+        factor = self._deferred.factor()
+        self.weights = solve(factor, self.targets)
 
     def _add_classes(self, y: torch.Tensor) -> None:
         classes, moved = merge_classes(self.classes if self.classes is not None and self.classes.numel() else None, y)

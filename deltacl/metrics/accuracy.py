@@ -18,16 +18,15 @@ from __future__ import annotations
 
 import torch
 from torchmetrics import Metric
-from torchmetrics.functional.classification import multiclass_recall
 
 
 def balanced_accuracy(preds: torch.Tensor, target: torch.Tensor, num_classes: int) -> float:
     """Mean recall over the classes that occur in ``target``; ``preds, target: (n,)`` labels."""
     if preds.shape != target.shape or target.ndim != 1 or target.numel() == 0:
         raise ValueError(f"balanced_accuracy: expected two equal non-empty (n,) label tensors, got {tuple(preds.shape)} and {tuple(target.shape)}")
-    recall = multiclass_recall(preds, target, num_classes=num_classes, average="none")
-    present = torch.bincount(target, minlength=num_classes) > 0
-    return float(recall[present].mean())
+    metric = BalancedAccuracy(num_classes)
+    metric.update(preds, target)
+    return float(metric.compute())
 
 
 class BalancedAccuracy(Metric):
@@ -44,9 +43,11 @@ class BalancedAccuracy(Metric):
         self.add_state("support", default=torch.zeros(num_classes, dtype=torch.long), dist_reduce_fx="sum")
 
     def update(self, preds: torch.Tensor, target: torch.Tensor) -> None:
+        """``preds, target: (n,)`` integer labels in ``[0, num_classes)``."""
         self.support += torch.bincount(target, minlength=self.num_classes)
         self.hits += torch.bincount(target[preds == target], minlength=self.num_classes)
 
     def compute(self) -> torch.Tensor:
+        """Mean recall (float64) over the classes seen in the targets."""
         present = self.support > 0
         return (self.hits[present].double() / self.support[present].double()).mean()

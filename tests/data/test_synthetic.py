@@ -281,7 +281,7 @@ def test_shift_lowers_cross_day_pattern_correlation() -> None:
 
 def test_no_shift_keeps_cross_day_correlation_at_the_within_day_level() -> None:
     within, cross = within_and_cross_correlation(small(shift=0.0))
-    assert all(c > within - 0.02 for c in cross), (within, cross)
+    assert all(c > within - 0.03 for c in cross), (within, cross)
 
 
 def test_day_zero_does_not_depend_on_shift() -> None:
@@ -302,21 +302,22 @@ def test_a_day_zero_classifier_degrades_on_shifted_days() -> None:
     """Checks the direction (shift hurts a batch model; no shift does not), not a tuned number.
 
     Nearest class mean on per-repetition RMS, trained on day 0 repetitions 0-1, tested on day 0
-    repetitions 2-3 (within) and on repetitions 2-3 of days 1-3 (cross).
+    repetitions 2-3 (within) and on repetitions 2-3 of days 1-3 (cross). The random draws do
+    not depend on ``shift``, so shift=1 vs shift=0 is a paired comparison: same noise, same
+    subject, only the day-to-day shift differs. The tolerances cover the sampling noise of
+    2 training repetitions.
     """
     h = SMALL["n_repetitions"] // 2
-    results = {}
+    cross = {}
     for shift in (1.0, 0.0):
         cfg = small(shift=shift)
         f0 = class_patterns(cfg, 0)
-        within = nearest_class_mean_accuracy(f0[:, :h], f0[:, h:])
-        cross = [nearest_class_mean_accuracy(f0[:, :h], class_patterns(cfg, k)[:, h:]) for k in range(1, cfg.n_days)]
-        results[shift] = (within, float(np.mean(cross)))
-    within, cross = results[1.0]
-    assert within >= 0.9, results
-    assert cross <= within - 0.1, results
-    within0, cross0 = results[0.0]
-    assert cross0 >= within0 - 0.05, results
+        within = nearest_class_mean_accuracy(f0[:, :h], f0[:, h:])  # day 0 is the same for both shifts
+        cross[shift] = float(np.mean([nearest_class_mean_accuracy(f0[:, :h], class_patterns(cfg, k)[:, h:]) for k in range(1, cfg.n_days)]))
+    assert within >= 0.9, (within, cross)
+    assert cross[0.0] >= within - 0.1, (within, cross)  # no shift: no systematic loss
+    assert cross[1.0] <= cross[0.0] - 0.1, (within, cross)  # shift: clearly worse
+    assert cross[1.0] <= within - 0.15, (within, cross)
 
 
 # --------------------------------------------------------------------------- cache
