@@ -14,6 +14,8 @@ Signal model (one line each; numbers are the defaults of :class:`SyntheticConfig
 - Volume conduction: a channel sees a sub-source with gain ``((1 + (h/d0)^2) / (1 + (d/d0)^2))^1.5``,
   ``d`` = 3-D distance (circular around the forearm, ``h`` = depth, ``d0`` ~ 2.2-2.5 cm = muscle
   spread): neighbouring channels correlate (~0.9), the far side of the arm much less (~0.5).
+- Subjects: muscle positions jittered by 0.3 pitch, depth and spread log-normal (sigma 0.15),
+  amplitude log-normal (sigma 0.25), each (gesture, muscle) activation log-normal (sigma 0.3).
 - Gestures: class c drives a subject-specific activation (fraction of max contraction) of
   each muscle: closing/flexion -> flexors, opening/extension -> extensors, pro/supination ->
   PT/SUP plus radial muscles; rest = tonic 2 % of every muscle.
@@ -80,7 +82,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import signal
 
-from deltacl.data.delta import DELTA_CLASSES, DeltaDataset, delta_path, subject_name, write_delta_file
+from deltacl.data.delta import DELTA_CLASSES, DeltaDataset, delta_path, write_delta_file
 from deltacl.data.recording import Recording
 from deltacl.errors import ConfigError
 
@@ -213,7 +215,7 @@ class SyntheticConfig:
             ("fs", self.fs > 0, "a sampling rate > 0 Hz"),
             ("repetition_s", self.repetition_samples >= 1, "a repetition of at least one sample (repetition_s * fs >= 1)"),
             ("powerline", 0 < self.powerline < self.fs / 2, f"a mains frequency in (0, fs/2 = {self.fs / 2})"),
-            ("fs", self.fs >= 200.0, "fs >= 200 Hz (the EMG band starts at 20 Hz and peaks near 100 Hz)"),
+            ("fs", self.fs >= 500.0, "fs >= 500 Hz (the simulated EMG spectrum peaks near 100 Hz and reaches 200 Hz and more)"),
             ("grid", self.grid[0] >= 2 and self.grid[1] >= 1, "(rows >= 2, cols >= 1)"),
             ("seed", self.seed >= 0, "a seed >= 0"),
             ("shift", self.shift >= 0, "a shift scale >= 0"),
@@ -295,6 +297,7 @@ def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float], size: in
 
 
 def _subject_model(cfg: SyntheticConfig, subject: int) -> _Subject:
+    """The subject's anatomy, muscle recruitment and electrode baseline (same on every day)."""
     rng = _rng(cfg, subject, 0, _SUBJECT)
     n_rows, n_cols = cfg.grid
     k = cfg.sources_per_muscle
@@ -365,6 +368,7 @@ class _Shift:
 
 
 def _day_shift(cfg: SyntheticConfig, subject: int, day: int, n_muscles: int) -> _Shift:
+    """How ``day`` differs from day 0 of ``subject``; every deviation scales with ``cfg.shift``."""
     rng = _rng(cfg, subject, day, _SHIFT)
     s = cfg.shift if day > 0 else 0.0
     n_ch = cfg.n_channels
@@ -467,8 +471,12 @@ def _envelope(cfg: SyntheticConfig, subj: _Subject, shift: _Shift, subject: int,
     return np.maximum(env, 0.0).reshape(c * r * n_len, n_m).astype(np.float32)
 
 
-def _measurement_basis(cfg: SyntheticConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Hum and drift as few shared waveforms: ``basis (n, B)`` and ``drift_freqs``."""
+def _measurement_basis(cfg: SyntheticConfig, rng: np.random.Generator) -> np.ndarray:
+    """``(n, B)`` float32: hum (and its 3rd harmonic) and drift as a few shared waveforms.
+
+    Channels differ only by their weights (:func:`_measurement_weights`), so adding hum and
+    drift to 64 channels costs one ``(n, B) @ (B, channels)`` product instead of 64 cosines.
+    """
     t = np.arange(cfg.n_samples) / cfg.fs
     harmonics = [1] + ([3] if 3 * cfg.powerline < cfg.fs / 2 else [])
     cols = []
@@ -478,7 +486,7 @@ def _measurement_basis(cfg: SyntheticConfig, rng: np.random.Generator) -> tuple[
     drift_f = rng.uniform(0.05, 0.8, 3)
     for f in drift_f:
         cols += [np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t)]
-    return np.stack(cols, axis=1).astype(np.float32), drift_f
+    return np.stack(cols, axis=1).astype(np.float32)
 
 
 def _measurement_weights(cfg: SyntheticConfig, subj: _Subject, shift: _Shift, rng: np.random.Generator, n_basis: int) -> np.ndarray:
@@ -552,7 +560,7 @@ def generate_day(cfg: SyntheticConfig, subject: int, day: int) -> np.ndarray:
     gain *= shift.contact_gain[:, None]
 
     rng = _rng(cfg, subject, day, _MEASUREMENT)
-    basis, _ = _measurement_basis(cfg, rng)
+    basis = _measurement_basis(cfg, rng)
     weights = _measurement_weights(cfg, subj, shift, rng, basis.shape[1])
     noise_sd = subj.noise_uv * shift.noise_gain
     if shift.noisy is not None:
@@ -567,7 +575,7 @@ def generate_day(cfg: SyntheticConfig, subject: int, day: int) -> np.ndarray:
     white *= noise_sd.astype(np.float32)
     emg += white
     del white
-    emg += (subj.offset_uv).astype(np.float32)
+    emg += subj.offset_uv.astype(np.float32)
     if shift.dead is not None:
         # A lifted electrode: the amplifier input sits near its reference, a few LSB of noise.
         emg[:, shift.dead] = (emg[:, shift.dead] - emg[:, shift.dead].mean()) * np.float32(0.01)

@@ -1,0 +1,31 @@
+"""The default study (synthetic DELTA-size data, RF-RLSC): incremental beats batch later on.
+
+This checks the direction the paper reports (SPEC §7), not a tuned number: on days after
+the first, where the synthetic day-to-day shift acts, the exactly updated model must be
+more accurate than the never-updated one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from deltacl.app import config_dir, run
+
+
+@pytest.mark.slow
+def test_default_run_incremental_beats_batch_on_later_days(tmp_path, capsys):
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["+scenario=days", "progress=false"])
+    summary = run(cfg, tmp_path)
+    batch = np.array(summary["settings"]["batch"]["per_day"])
+    incremental = np.array(summary["settings"]["incremental"]["per_day"])
+    assert len(batch) == len(incremental) == 6
+    assert batch[0] == pytest.approx(incremental[0])  # same model on day 1
+    assert incremental[1:].mean() > batch[1:].mean() + 0.02
+    assert (incremental[1:] >= batch[1:] - 0.01).all()
+    out = capsys.readouterr().out
+    assert "batch" in out and "incremental" in out
+    for name in ("results.csv", "summary.json", "config.yaml"):
+        assert (tmp_path / name).is_file()
