@@ -49,8 +49,10 @@ Day-to-day shift (day k relative to day 0 of the same subject, every term scaled
 - Fatigue / sweat: global EMG amplitude log-normal (sigma 0.15) and a spectral compression
   (``fl``, ``fh`` times 1 - U(0, 0.08)).
 - Motor strategy: each (gesture, muscle) activation drifts log-normally (sigma 0.35).
-- Calibration (seed 0, 1 kHz, 200 ms RMS windows, per-day min-max): 1-NN trained on day 0
-  reps 1-2 scores ~0.97-0.99 on day 0 reps 3-10 and ~0.6-0.97 (mean ~0.85) on later days.
+- Calibration (seed 0, DELTA size, notch + 20-500 Hz, 200 ms RMS windows, per-day min-max):
+  1-NN trained on day-0 reps 1-2 scores 0.97 on day-0 reps 3-10 and 0.81-0.95 on days 1-5
+  (0.97-0.99 with shift=0); ridge (RLSC, lambda 0.1) 0.62-0.84; retrained with each day's reps
+  1-2 it is back at ~0.96-1.0.
 
 Determinism: every draw comes from ``np.random.default_rng(SeedSequence((seed, subject, day,
 purpose)))``, so one day generated alone equals that day of a full run, and the same config
@@ -461,14 +463,24 @@ def _envelope(cfg: SyntheticConfig, subj: _Subject, shift: _Shift, subject: int,
     phase = rng.uniform(0, 2 * np.pi, (c, r, n_m, 2))
     level = (subj.activation * shift.mix_gain)[:, None, :] * intensity * mix  # (c, r, M)
     level[0] = _TONIC * mix[0]  # rest: tonic only, no contraction
-    onset = np.minimum(t[None, None, :] / rise, 1.0)  # (c, r, L)
-    ramp = 0.5 - 0.5 * np.cos(np.pi * onset)
-    ramp[0] = 1.0
-    # Slow wander (~15 %) of the sustained level: sum of two sinusoids, cheap to evaluate.
-    wander = 1.0 + _WANDER / np.sqrt(2) * np.sin(2 * np.pi * freq[:, :, None, :, :] * t[None, None, :, None, None] + phase[:, :, None]).sum(-1)
     base = _TONIC * mix  # the contraction starts from the tonic level
-    env = base[:, :, None, :] + (level - base)[:, :, None, :] * ramp[..., None] * wander  # (c, r, L, M)
-    return np.maximum(env, 0.0).reshape(c * r * n_len, n_m).astype(np.float32)
+    f32 = np.float32  # the (c, r, L, M) arrays below are the bulk of the work: keep them single precision
+    t32 = t.astype(f32)[:, None]  # (L, 1)
+    onset = np.minimum(t32[None, None, :, 0] / rise.astype(f32), f32(1.0))  # (c, r, L)
+    ramp = f32(0.5) - f32(0.5) * np.cos(f32(np.pi) * onset)
+    ramp[0] = 1.0
+    # Slow wander (~15 %) of the sustained level: two sinusoids per (class, repetition, muscle).
+    omega, phase = (2 * np.pi * freq).astype(f32), phase.astype(f32)
+    wander = np.sin(omega[:, :, None, :, 0] * t32 + phase[:, :, None, :, 0])  # (c, r, L, M)
+    wander += np.sin(omega[:, :, None, :, 1] * t32 + phase[:, :, None, :, 1])
+    wander *= f32(_WANDER / np.sqrt(2))
+    wander += f32(1.0)
+    env = wander
+    env *= ramp[..., None]
+    env *= (level - base).astype(f32)[:, :, None, :]
+    env += base.astype(f32)[:, :, None, :]
+    np.maximum(env, f32(0.0), out=env)
+    return env.reshape(c * r * n_len, n_m)
 
 
 def _measurement_basis(cfg: SyntheticConfig, rng: np.random.Generator) -> np.ndarray:

@@ -70,6 +70,8 @@ import torch
 
 #: fold the deferred buffer before the accumulated forgetting scale gets this small.
 _MIN_SCALE = 1e-30
+#: fold the deferred buffer early once ``|A0^{-1} u| / |(A0 + U^T U)^{-1} u|`` exceeds this.
+_MAX_GROWTH = 1e4
 
 
 def rank_one_update(
@@ -182,6 +184,20 @@ def solve_vector(r: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(r, p.T, upper=True)[:, 0]
 
 
+def woodbury_solve(r0: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``q = (A0^{-1} - K^T K) u`` and ``h = A0^{-1} u``, for ``r0: (m, m)`` (``A0 = R0^T R0``),
+    ``correction K: (j, m)``, ``u: (m,)``.
+
+    ``q = (A0 + U^T U)^{-1} u`` when ``K`` holds the Sherman-Morrison rows of ``U``
+    (:class:`DeferredFactor`): two triangular solves plus two ``(j, m)`` mat-vecs.
+    ``|h| / |q|`` bounds the cancellation in ``h - K^T K u`` (relative error ~ eps |h| / |q|).
+    """
+    h = solve_vector(r0, u)
+    if correction.shape[0] == 0:
+        return h, h
+    return torch.addmv(h, correction.T, torch.mv(correction, u), alpha=-1.0), h
+
+
 class DeferredFactor:
     """Exact ``A = s (R0^T R0 + U^T U)`` with the samples since the last refresh kept aside.
 
@@ -206,11 +222,12 @@ class DeferredFactor:
         self.correction = torch.empty(self.capacity, m, dtype=r0.dtype)  # K: (J, m)
         self.count = 0
         self.scale = 1.0  # s
+        self.stale = False  # the buffer grew too large relative to A0: fold now
 
     @property
     def full(self) -> bool:
-        """Whether the buffer holds ``capacity`` samples (the caller should fold)."""
-        return self.count >= self.capacity
+        """Whether the caller should fold: ``capacity`` samples held, or :attr:`stale`."""
+        return self.count >= self.capacity or self.stale
 
     @property
     def pending(self) -> int:
@@ -229,20 +246,22 @@ class DeferredFactor:
 
         ``x: (m,)`` float64. Folds first when the buffer is full.
         """
-        if self.full:
+        if self.full or self.scale * beta < _MIN_SCALE:
             self.fold()
-        self.forget(beta)
-        root = math.sqrt(self.scale)
-        u = x / root if self.scale != 1.0 else x
-        q = solve_vector(self.r0, u)
+        scale = self.scale * beta
         j = self.count
-        if j:
-            k = self.correction[:j]
-            q = torch.addmv(q, k.T, torch.mv(k, u), alpha=-1.0)
+        root = math.sqrt(scale)
+        u = self.samples[j]
+        torch.mul(x, 1.0 / root, out=u)
+        q, h = woodbury_solve(self.r0, self.correction[:j], u)
         delta = 1.0 + float(torch.dot(u, q))
+        if not math.isfinite(delta) or delta < 1.0 - 1e-8:
+            raise ValueError(f"DeferredFactor.push: the sample gives a non-finite or unstable update (delta = {delta}; NaN/Inf in x?)")
+        if j:  # fold early once the buffer dominates A0 (cancellation ~ eps * growth)
+            self.stale = float(torch.dot(h, h)) > _MAX_GROWTH**2 * float(torch.dot(q, q))
         torch.mul(q, 1.0 / math.sqrt(delta), out=self.correction[j])
-        self.samples[j] = u
         self.count = j + 1
+        self.scale = scale
         return q.mul_(1.0 / (delta * root))
 
     def factor(self) -> torch.Tensor:
@@ -268,4 +287,5 @@ class DeferredFactor:
         self.gram = gram
         self.count = 0
         self.scale = 1.0
+        self.stale = False
         return self.r0

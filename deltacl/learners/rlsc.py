@@ -171,15 +171,14 @@ class RLSC(Learner):
         forgetting included); each fold recomputes ``W = R^{-1} R^{-T} b`` from scratch.
         """
         beta = self.forgetting if beta is None else beta
-        column = self._column(y)
         deferred = self._deferred
-        gain = deferred.push(phi, beta)
+        gain = deferred.push(phi, beta)  # first: it raises before any state changes
+        column = self._column(y)
         if beta != 1.0:
             self.targets.mul_(beta)
         self.targets[:, column].add_(phi)
-        residual = torch.mv(self.weights.T, phi).neg_()
-        residual[column] += 1.0
-        self.weights.addr_(gain, residual)
+        self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
+        self.weights[:, column].add_(gain)
         self.n_seen += 1
         if deferred.full:
             self._fold()

@@ -97,6 +97,12 @@ def run_study(
         if not pending:
             continue
         days = [DaySplits.from_windows(chain.features(rec), scenario.calibration_repetitions, n_classes) for rec in recordings]
+        signal_meta = {
+            "fs": recordings[0].fs,
+            "powerline": recordings[0].powerline,
+            "n_channels": recordings[0].n_channels,
+            "class_names": list(recordings[0].class_names),
+        }
         del recordings
         for order in orders:
             settings = [s for o, s in pending if o == order]
@@ -116,7 +122,7 @@ def run_study(
                 for k, v in result.timings.items():
                     timings[setting][k] += v
                 if config.checkpoints:
-                    save_checkpoint(ckpt_dir / f"{subject}__{name}__{setting}.pt", result.learner, experiences[-1], chain, config)
+                    save_checkpoint(ckpt_dir / f"{subject}__{name}__{setting}.pt", result.learner, experiences[-1], chain, config, signal_meta)
                 if logger is not None:
                     logger.log_stream(config.learner_name, setting, subject, name, result.matrix, list(order))
                 bar.update(1)
@@ -132,10 +138,14 @@ def run_study(
     return summary
 
 
-def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig) -> None:
-    """Final model of a stream with the normalization statistics it was last used with."""
+def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig, signal_meta: dict) -> None:
+    """Final model of a stream, with what a deployment needs: the normalization statistics it
+    was last used with, the signal chain, and the recording's fs, mains, channels and classes.
+    Plain tensors, strings and numbers only (``torch.load(..., weights_only=True)``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
+        **signal_meta,
+        "subject": last.subject,
         "learner": learner.name,
         "state": learner.state_dict(),
         "norm_min": last.stats.minimum.clone(),

@@ -17,6 +17,13 @@ import torch
 NORM_SOURCES = ("calibration", "day", "frozen")
 
 
+def inverse_span(minimum: torch.Tensor, maximum: torch.Tensor) -> torch.Tensor:
+    """``1 / (max - min)`` per channel, 1 where the range is zero (TorchScript-able)."""
+    span = maximum - minimum
+    ones = torch.ones_like(span)
+    return torch.where(span > 0, ones / torch.where(span > 0, span, ones), ones)
+
+
 @dataclass(frozen=True)
 class MinMaxStats:
     """``minimum``, ``maximum``: ``(channels,)``; ``dead``: channels whose range is zero.
@@ -51,8 +58,7 @@ class MinMaxStats:
     @property
     def scale(self) -> torch.Tensor:
         """``1 / (max - min)`` per channel; 1 where the range is zero (a dead channel)."""
-        span = self.maximum - self.minimum
-        return torch.where(span > 0, 1.0 / torch.where(span > 0, span, torch.ones_like(span)), torch.ones_like(span))
+        return inverse_span(self.minimum, self.maximum)
 
     def apply(self, features: torch.Tensor) -> torch.Tensor:
         """``(features - min) / (max - min)``; values outside the fitted range are kept, not clipped."""

@@ -16,6 +16,8 @@ whole recording and the 50 ms tick of the exported controller.
 
 from __future__ import annotations
 
+from typing import Optional, Tuple
+
 import numpy as np
 import scipy.signal
 import torch
@@ -91,6 +93,7 @@ class SOSFilter(nn.Module):
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
         self.padlen = 3 * taps
 
+    @torch.jit.export
     def initial_state(self, first: torch.Tensor) -> torch.Tensor:
         """Steady-state for a constant input equal to ``first: (channels,)`` -> ``(S, channels)``.
 
@@ -98,7 +101,8 @@ class SOSFilter(nn.Module):
         """
         return self.steady_state.to(first.dtype)[:, None] * first[None, :]
 
-    def causal(self, x: torch.Tensor, state: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    @torch.jit.export
+    def causal(self, x: torch.Tensor, state: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
         """Filter forward in time, carrying state.
 
         Args:
@@ -108,11 +112,12 @@ class SOSFilter(nn.Module):
             ``y: (n, channels)`` and the final state ``(S, channels)``; filtering in chunks with
             the returned state equals one pass over the concatenation.
         """
-        if x.ndim != 2:
-            raise ValueError(f"SOSFilter.causal: expected x of shape (n, channels), got {tuple(x.shape)}")
+        if x.dim() != 2:
+            raise ValueError("SOSFilter.causal: expected x of shape (n, channels)")
         dtype = x.dtype
         if state is None:
             state = torch.zeros(self.state_size, x.shape[1], dtype=dtype)
+        assert state is not None
         toeplitz = self.toeplitz.to(dtype)
         observe = self.observe.to(dtype)
         inject = self.inject.to(dtype)
@@ -133,6 +138,7 @@ class SOSFilter(nn.Module):
             start += r
         return out, state
 
+    @torch.jit.export
     def zero_phase(self, x: torch.Tensor) -> torch.Tensor:
         """Forward-backward filtering, identical to ``scipy.signal.sosfiltfilt(sos, x, axis=0)``.
 
@@ -142,7 +148,7 @@ class SOSFilter(nn.Module):
         n = x.shape[0]
         pad = self.padlen
         if n <= pad:
-            raise ValueError(f"SOSFilter.zero_phase: need more than {pad} samples per channel for the edge padding, got {n}")
+            raise ValueError("SOSFilter.zero_phase: need more than padlen = 3 * ntaps samples per channel for the edge padding")
         left = 2 * x[:1] - torch.flip(x[1 : pad + 1], [0])
         right = 2 * x[-1:] - torch.flip(x[-pad - 1 : -1], [0])
         ext = torch.cat([left, x, right])

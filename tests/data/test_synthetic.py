@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
+from deltacl.data import synthetic
 from deltacl.data.delta import DELTA_CLASSES, DeltaDataset, delta_path, read_delta_matrix
 from deltacl.data.synthetic import (
     MANIFEST,
@@ -132,7 +133,9 @@ def test_class_names() -> None:
 
 def test_config_validation() -> None:
     with pytest.raises(ConfigError, match="powerline"):
-        SyntheticConfig(fs=100.0 * 2, powerline=100.0)
+        SyntheticConfig(fs=1000.0, powerline=500.0)
+    with pytest.raises(ConfigError, match="fs"):
+        SyntheticConfig(fs=250.0)
     with pytest.raises(ConfigError, match="n_classes"):
         SyntheticConfig(n_classes=1)
     with pytest.raises(ConfigError, match="day"):
@@ -323,14 +326,15 @@ def test_a_day_zero_classifier_degrades_on_shifted_days() -> None:
 # --------------------------------------------------------------------------- cache
 
 
-def mtimes(root: Path) -> dict[str, int]:
-    return {p.relative_to(root).as_posix(): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+def mtimes(root: Path) -> dict[str, tuple[int, int]]:
+    """``relative path -> (mtime_ns, inode)`` of every file (an atomic rewrite changes the inode)."""
+    return {p.relative_to(root).as_posix(): (p.stat().st_mtime_ns, p.stat().st_ino) for p in root.rglob("*") if p.is_file()}
 
 
 CACHE = dict(fs=1000.0, repetition_s=0.25, n_repetitions=2, n_days=2)
 
 
-def test_synthetic_delta_generates_once_then_reuses(tmp_path: Path) -> None:
+def test_synthetic_delta_generates_once_then_reuses(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     ds = SyntheticDelta(cache_dir=tmp_path, **CACHE)
     assert ds.root.parent == tmp_path
     assert ds.root.name.startswith("synthetic-") and len(ds.root.name) == len("synthetic-") + 12
@@ -343,12 +347,18 @@ def test_synthetic_delta_generates_once_then_reuses(tmp_path: Path) -> None:
     before = mtimes(ds.root)
     assert set(before) == {"P01/0/P01_00.h5", "P01/1/P01_01.h5", MANIFEST}
 
+    def no_generation(*args: object) -> None:
+        raise AssertionError("a complete cache must not be regenerated")
+
+    monkeypatch.setattr(synthetic, "generate_day", no_generation)
     again = SyntheticDelta(cache_dir=tmp_path, **CACHE)
     assert again.root == ds.root
+    assert len(again.load_subject("P01")) == 2
     assert mtimes(ds.root) == before  # nothing written
     # Another config gets another folder.
+    monkeypatch.undo()
     other = SyntheticDelta(cache_dir=tmp_path, **{**CACHE, "seed": 1})
-    assert other.root != ds.root
+    assert other.root != ds.root and other.root.parent == tmp_path
 
 
 def test_missing_manifest_or_file_triggers_regeneration(tmp_path: Path) -> None:

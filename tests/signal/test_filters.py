@@ -119,5 +119,5 @@ def test_impossible_designs_raise_with_the_key(call, key):
 
 def test_zero_phase_refuses_too_short_input():
     filt = SOSFilter(design_bandpass(20, 500, 4, FS))
-    with pytest.raises(ValueError, match="padding"):
+    with pytest.raises(ValueError, match="edge padding"):
         filt.zero_phase(torch.zeros(filt.padlen, 1, dtype=torch.float64))

@@ -1,0 +1,1 @@
+"""TorchScript export of the whole controller (filters, RMS, normalization, model, voting)."""

@@ -1,0 +1,44 @@
+"""``python -m deltacl.export <run folder or checkpoint> --out controller.pt``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+import torch
+
+from deltacl.errors import DeltaclError
+from deltacl.export.build import controller_from_checkpoint, find_checkpoint, save_controller
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m deltacl.export", description=__doc__)
+    parser.add_argument("source", help="a run folder (its checkpoints/) or one checkpoint .pt file")
+    parser.add_argument("--out", default="controller.pt", help="where to write the TorchScript controller")
+    parser.add_argument("--setting", default="incremental", choices=["incremental", "batch"], help="which stream's final model")
+    parser.add_argument("--subject", default=None, help="subject to export when the run holds several")
+    parser.add_argument("--n-vote", type=int, default=5, help="majority vote over this many recent decisions")
+    parser.add_argument("--dtype", default="float32", choices=["float32", "float64"], help="dtype of the per-tick computation")
+    args = parser.parse_args(argv)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated")  # TorchScript is the chosen target
+            ckpt = find_checkpoint(args.source, args.setting, args.subject)
+            controller = controller_from_checkpoint(ckpt, n_vote=args.n_vote, dtype=getattr(torch, args.dtype))
+            out = save_controller(controller, args.out, ckpt)
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+    except DeltaclError as exc:
+        print(f"deltacl.export: error: {exc}", file=sys.stderr)
+        return 2
+    size = out.stat().st_size
+    print(f"controller written to {out} ({size / 1e6:.2f} MB) from {ckpt}")
+    print(f"  fs {controller.fs} Hz, {controller.n_channels} channels, window {controller.window} / hop {controller.hop} samples, "
+          f"vote over {controller.n_vote}, classes {controller.class_names}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""The exported controller: parity with the offline causal pipeline, on-device update, errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections import Counter
+
+import numpy as np
+import pytest
+import torch
+
+from deltacl.data.synthetic import SyntheticDelta
+from deltacl.errors import DataFormatError
+from deltacl.export.build import controller_from_checkpoint, load_controller, save_controller
+from deltacl.learners import RFRLSC
+from deltacl.scenarios.days import DaysScenario
+from deltacl.scenarios.experiences import DaySplits
+from deltacl.scenarios.runner import StudyConfig, run_study
+from deltacl.signal.chain import SignalChain
+from deltacl.signal.normalize import MinMaxStats
+
+SMALL = dict(n_days=3, fs=1000.0, repetition_s=0.5, n_repetitions=4)
+CHAIN = SignalChain(mode="causal", band_high=450.0)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A causal run on small synthetic data; returns (run folder, dataset, checkpoint)."""
+    root = tmp_path_factory.mktemp("export")
+    dataset = SyntheticDelta(cache_dir=root / "cache", **SMALL)
+    run_dir = root / "run"
+    run_study(dataset, CHAIN, lambda: RFRLSC(lam=0.01, gamma=0.5, n_features=96, seed=2), DaysScenario(), run_dir, StudyConfig(learner_name="rf_rlsc", progress=False))
+    ckpt = run_dir / "checkpoints" / "P01__0-1-2__incremental.pt"
+    return run_dir, dataset, ckpt
+
+
+def stream_decisions(controller, recording):
+    """Reset at every run (clip), feed hop-sized blocks; collect raw/voted decisions and scores."""
+    raw, voted, scores = [], [], []
+    for start, stop in recording.runs():
+        controller.reset()
+        for a in range(start, stop - controller.hop + 1, controller.hop):
+            g, r, s = controller.step(recording.emg[a : a + controller.hop])
+            if r >= 0:
+                raw.append(r)
+                voted.append(g)
+                scores.append(s)
+    return torch.tensor(raw), torch.tensor(voted), torch.stack(scores)
+
+
+def offline(ckpt_path, recording):
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    model = RFRLSC().load_state_dict(ckpt["state"])
+    stats = MinMaxStats(ckpt["norm_min"], ckpt["norm_max"])
+    feats = CHAIN.features(recording)
+    x = stats.apply(feats.features)
+    return model, model.predict(x), model.scores(x), feats
+
+
+def reference_vote(decisions: list[int], runs: list[int], n_vote: int) -> list[int]:
+    """Majority of the last n_vote raw decisions since the last reset; ties -> most recent."""
+    out, history = [], []
+    for d, new_run in zip(decisions, runs):
+        if new_run:
+            history = []
+        history.append(d)
+        recent = history[-n_vote:]
+        counts = Counter(recent)
+        best = max(counts.values())
+        out.append(next(x for x in reversed(recent) if counts[x] == best))
+    return out
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_streaming_a_day_through_the_saved_controller_matches_offline(trained, tmp_path, dtype):
+    run_dir, dataset, ckpt = trained
+    path = save_controller(controller_from_checkpoint(ckpt, n_vote=5, dtype=dtype), tmp_path / "controller.pt")
+    controller = load_controller(path, fs=1000.0, n_channels=64)
+    day = dataset.load_subject("P01")[2]
+    raw, voted, scores = stream_decisions(controller, day)
+    model, preds, ref_scores, feats = offline(ckpt, day)
+    assert raw.shape == preds.shape == (len(feats),)
+    assert torch.equal(raw, preds)  # every decision identical
+    tol = 1e-5 if dtype == torch.float32 else 1e-10
+    assert float((scores.double() - ref_scores).abs().max()) < tol
+    firsts = []
+    for seg in day.segments():
+        n = (seg.length - controller.window) // controller.hop + 1
+        firsts += [True] + [False] * (n - 1)
+    assert voted.tolist() == reference_vote(raw.tolist(), firsts, 5)
+
+
+def test_device_update_equals_the_python_learner(trained):
+    _, dataset, ckpt = trained
+    controller = torch.jit.script(controller_from_checkpoint(ckpt, dtype=torch.float32))
+    model, *_ = offline(ckpt, dataset.load_subject("P01")[0])
+    day = DaySplits.from_windows(CHAIN.features(dataset.load_subject("P01")[1]), 2, 7)
+    stats = day.stats("calibration")
+    cal = day.windows.select(day.calibration_mask)
+    controller.calibrate(cal.features)
+    assert torch.equal(controller.norm_min64, stats.minimum)
+    controller.update(cal.features, cal.labels)
+    model.update(stats.apply(cal.features), cal.labels)
+    assert float((controller.weights64[:, model.classes] - model.weights).abs().max()) < 1e-8
+    assert float((torch.triu(controller.factor) - model.factor).abs().max()) < 1e-8
+
+
+def test_device_features_equal_the_offline_causal_chain(trained):
+    _, dataset, ckpt = trained
+    controller = torch.jit.script(controller_from_checkpoint(ckpt))
+    rec = dataset.load_subject("P01")[0]
+    feats = CHAIN.features(rec)
+    start, stop = rec.runs()[5]
+    got = controller.features(rec.emg[start:stop])
+    n = got.shape[0]
+    assert torch.allclose(got, feats.features[5 * n : 6 * n], rtol=1e-10, atol=0)
+
+
+def test_fresh_process_loads_and_runs(trained, tmp_path):
+    _, _, ckpt = trained
+    path = save_controller(controller_from_checkpoint(ckpt), tmp_path / "c.pt")
+    code = (
+        "import torch; c = torch.jit.load(%r); c.reset()\n"
+        "out = [c.step(torch.randn(c.hop, c.n_channels))[1] for _ in range(10)]\n"
+        "print(out[-1] in range(len(c.class_names)), c.fs, c.class_names[0])" % str(path)
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["True", "1000.0", "rest"]
+
+
+def test_wrong_block_shape_fails_clearly(trained):
+    _, _, ckpt = trained
+    controller = torch.jit.script(controller_from_checkpoint(ckpt))
+    with pytest.raises(Exception, match=r"expected a block of shape \(hop, channels\) = \(50, 64\), got \(50, 32\)"):
+        controller.step(torch.zeros(50, 32))
+    with pytest.raises(Exception, match=r"got \(64, 50\)"):
+        controller.step(torch.zeros(64, 50))
+
+
+def test_loading_for_the_wrong_setup_fails_clearly(trained, tmp_path):
+    _, _, ckpt = trained
+    path = save_controller(controller_from_checkpoint(ckpt), tmp_path / "c.pt")
+    with pytest.raises(DataFormatError, match="fs.*2000.0 Hz.*1000.0 Hz"):
+        load_controller(path, fs=2000.0)
+    with pytest.raises(DataFormatError, match="n_channels.*32 channels.*64"):
+        load_controller(path, n_channels=32)
+
+
+def test_export_cli_from_a_run_folder(trained, tmp_path):
+    run_dir, _, _ = trained
+    out = tmp_path / "controller.pt"
+    result = subprocess.run([sys.executable, "-m", "deltacl.export", str(run_dir), "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert out.is_file() and "controller written" in result.stdout
+    assert "deprecated" not in result.stderr

@@ -1,0 +1,175 @@
+"""Cholesky updates against the factor of the explicit matrix (float64, small m)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deltacl.learners.cholesky import (
+    DeferredFactor,
+    cholesky_upper,
+    gram_upper,
+    rank_k_update,
+    rank_one_update,
+    solve,
+    solve_vector,
+    woodbury_solve,
+)
+
+F64 = torch.float64
+TOL = 1e-9
+FAST = settings(max_examples=40, deadline=None)
+
+
+def spd_factor(m: int, seed: int, lam: float = 0.1) -> tuple[torch.Tensor, torch.Tensor]:
+    """A well-conditioned ``A = X^T X + lam I (m, m)`` and its upper factor."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(2 * m + 3, m, generator=g, dtype=F64)
+    a = x.T @ x + lam * torch.eye(m, dtype=F64)
+    return a, torch.linalg.cholesky(a, upper=True)
+
+
+def samples(k: int, m: int, seed: int) -> torch.Tensor:
+    """``(k, m)`` features in [0, 1]."""
+    return torch.rand(k, m, generator=torch.Generator().manual_seed(seed + 1), dtype=F64)
+
+
+def lower_is_zero(r: torch.Tensor) -> bool:
+    return bool(torch.equal(torch.tril(r, -1), torch.zeros_like(r)))
+
+
+@FAST
+@given(m=st.integers(1, 30), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0), buffered=st.booleans())
+def test_rank_one_update_matches_explicit_factor(m: int, seed: int, beta: float, buffered: bool) -> None:
+    a, r = spd_factor(m, seed)
+    x = samples(1, m, seed)[0]
+    buffers = (torch.empty_like(r), torch.empty_like(r)) if buffered else None
+    r_before = r.clone()
+    r1, gain = rank_one_update(r, x, beta, buffers)
+    a1 = beta * a + torch.outer(x, x)
+    assert torch.equal(r, r_before), "the input factor must not be modified"
+    assert (r1 - torch.linalg.cholesky(a1, upper=True)).abs().max() <= TOL
+    assert (gain - torch.linalg.solve(a1, x)).abs().max() <= TOL
+    assert lower_is_zero(r1)
+
+
+@FAST
+@given(m=st.integers(1, 40), k=st.integers(1, 50), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0), with_gram=st.booleans())
+def test_rank_k_update_matches_explicit_factor(m: int, k: int, seed: int, beta: float, with_gram: bool) -> None:
+    a, r = spd_factor(m, seed)
+    x = samples(k, m, seed)
+    r1 = rank_k_update(r, x, beta, gram=a.clone() if with_gram else None)
+    assert (r1 - torch.linalg.cholesky(beta * a + x.T @ x, upper=True)).abs().max() <= TOL
+    assert lower_is_zero(r1)
+
+
+def test_rank_k_update_over_several_block_columns() -> None:
+    m = 300  # > the 128-column block of gram_upper
+    a, r = spd_factor(m, 0, lam=1.0)
+    x = samples(40, m, 0)
+    r1 = rank_k_update(r, x, 0.9)
+    ref = torch.linalg.cholesky(0.9 * a + x.T @ x, upper=True)
+    assert (r1 - ref).abs().max() <= 1e-8 * float(ref.abs().max())
+    assert lower_is_zero(r1)
+
+
+@FAST
+@given(m=st.integers(1, 30), k=st.integers(0, 20), block=st.integers(1, 12), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0))
+def test_gram_upper_is_the_upper_triangle_of_the_gram(m: int, k: int, block: int, seed: int, beta: float) -> None:
+    a, r = spd_factor(m, seed)
+    x = samples(k, m, seed) if k else None
+    full = beta * a + (x.T @ x if x is not None else 0.0)
+    got = gram_upper(r, x, beta, block=block)
+    assert (torch.triu(got) - torch.triu(full)).abs().max() <= TOL * float(full.abs().max())
+
+
+@FAST
+@given(
+    m=st.integers(1, 25),
+    capacity=st.integers(1, 6),
+    steps=st.lists(st.floats(0.5, 1.0), min_size=1, max_size=20),
+    seed=st.integers(0, 10_000),
+    with_gram=st.booleans(),
+)
+def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps: list[float], seed: int, with_gram: bool) -> None:
+    a, r = spd_factor(m, seed)
+    lazy = DeferredFactor(r, capacity=capacity, gram=a.clone() if with_gram else None)
+    x = samples(len(steps), m, seed)
+    for xi, beta in zip(x, steps):
+        a = beta * a + torch.outer(xi, xi)
+        gain = lazy.push(xi, beta)
+        assert (gain - torch.linalg.solve(a, xi)).abs().max() <= TOL
+        assert lazy.pending <= capacity
+    factor = lazy.factor()
+    assert lazy.pending == 0 and lazy.scale == 1.0
+    assert (factor - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
+    assert lower_is_zero(factor)
+
+
+def test_deferred_factor_forget_only_scales_the_factor() -> None:
+    a, r = spd_factor(6, 3)
+    lazy = DeferredFactor(r, capacity=4)
+    lazy.forget(0.5)
+    lazy.forget(0.5)
+    assert (lazy.factor() - torch.linalg.cholesky(0.25 * a, upper=True)).abs().max() <= TOL
+
+
+def test_deferred_factor_survives_tiny_forgetting_scales() -> None:
+    a, r = spd_factor(5, 1)
+    lazy = DeferredFactor(r, capacity=1000)
+    x = samples(60, 5, 1)
+    for xi in x:  # 0.2^60 ~ 1e-42: the scale must be folded away before it underflows
+        a = 0.2 * a + torch.outer(xi, xi)
+        lazy.push(xi, 0.2)
+    ref = torch.linalg.cholesky(a, upper=True)
+    assert (lazy.factor() - ref).abs().max() <= 1e-8 * float(ref.abs().max())
+
+
+def test_deferred_factor_rejects_non_finite_without_changing_state() -> None:
+    a, r = spd_factor(4, 2)
+    lazy = DeferredFactor(r, capacity=3)
+    lazy.push(samples(1, 4, 2)[0], 0.9)
+    bad = torch.tensor([1.0, float("nan"), 0.0, 0.0], dtype=F64)
+    with pytest.raises(ValueError, match="non-finite"):
+        lazy.push(bad, 0.5)
+    assert lazy.pending == 1 and lazy.scale == pytest.approx(0.9)
+    with pytest.raises(ValueError, match="capacity"):
+        DeferredFactor(r, capacity=0)
+
+
+def test_solves() -> None:
+    a, r = spd_factor(7, 4)
+    b = samples(3, 7, 4).T
+    assert (solve(r, b) - torch.linalg.solve(a, b)).abs().max() <= TOL
+    assert (solve_vector(r, b[:, 0]) - torch.linalg.solve(a, b[:, 0])).abs().max() <= TOL
+    u = samples(2, 7, 5)
+    lazy = DeferredFactor(r, capacity=4)  # builds the Sherman-Morrison row K of u[0]
+    lazy.push(u[0])
+    got, h = woodbury_solve(r, lazy.correction[:1], u[1])
+    assert (h - torch.linalg.solve(a, u[1])).abs().max() <= TOL
+    assert (got - torch.linalg.solve(a + torch.outer(u[0], u[0]), u[1])).abs().max() <= TOL
+
+
+def test_cholesky_upper_reports_non_positive_definite() -> None:
+    with pytest.raises(FloatingPointError, match="not positive definite"):
+        cholesky_upper(torch.tensor([[1.0, 2.0], [2.0, 1.0]], dtype=F64))
+
+
+def test_kernels_are_torchscript_compatible() -> None:
+    a, r = spd_factor(5, 6)
+    x = samples(3, 5, 6)
+    for fn, args in (
+        (solve_vector, (r, x[0])),
+        (rank_k_update, (r, x, 0.9)),
+        (gram_upper, (r, x, 0.9, 2)),
+    ):
+        scripted = torch.jit.script(fn)
+        assert torch.allclose(scripted(*args), fn(*args), atol=1e-12, rtol=0)
+    q1, h1 = torch.jit.script(woodbury_solve)(r, x[:2], x[2])
+    q2, h2 = woodbury_solve(r, x[:2], x[2])
+    assert torch.allclose(q1, q2, atol=1e-12, rtol=0) and torch.allclose(h1, h2, atol=1e-12, rtol=0)
+    r1, g1 = torch.jit.script(rank_one_update)(r, x[0], 0.8, None)
+    r2, g2 = rank_one_update(r, x[0], 0.8)
+    assert torch.allclose(r1, r2, atol=1e-12, rtol=0) and torch.allclose(g1, g2, atol=1e-12, rtol=0)
