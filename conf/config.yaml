@@ -11,6 +11,11 @@ defaults:
 seed: 0            # recorded in every result row; seeds the random features and the data
 progress: true     # progress bar while running
 checkpoints: true  # final model of every stream under <run folder>/checkpoints
+export:            # TorchScript controller(s) at the end of the run (needs checkpoints)
+  enabled: false   # true: <run folder>/controllers/<checkpoint name>.pt for each stream of `setting`
+  setting: incremental
+  n_vote: 5
+  dtype: float32
 
 hydra:
   run:

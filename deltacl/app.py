@@ -49,6 +49,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     norm_source = cfg.preprocessing.get("normalization", "calibration")
     if norm_source not in NORM_SOURCES:
         raise ConfigError("preprocessing.normalization", f"one of {list(NORM_SOURCES)}", norm_source)
+    if cfg.export.enabled and not cfg.checkpoints:
+        raise ConfigError("export.enabled", "checkpoints=true (the controller is built from the stream checkpoints)", True)
     if cfg.selection.name != "none":
         raise ConfigError("selection", "selection=none (model selection is not part of this release)", cfg.selection.name)
     scenario = instantiate(cfg.scenario)
@@ -75,8 +77,28 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     finally:
         logger.close()
     print(per_day_table(summary))
+    if cfg.export.enabled:
+        export_controllers(run_dir, cfg.export)
     print(f"\nrun folder: {run_dir}")
     return summary
+
+
+def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
+    """Write a TorchScript controller for every checkpoint of the configured setting."""
+    import warnings
+
+    import torch
+
+    from deltacl.export.build import controller_from_checkpoint, save_controller
+
+    written = []
+    for ckpt in sorted((run_dir / "checkpoints").glob(f"*__{export_cfg.setting}.pt")):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated")
+            controller = controller_from_checkpoint(ckpt, n_vote=int(export_cfg.n_vote), dtype=getattr(torch, export_cfg.dtype))
+            written.append(save_controller(controller, run_dir / "controllers" / ckpt.name, ckpt))
+    print(f"exported {len(written)} controller(s) to {run_dir / 'controllers'}")
+    return written
 
 
 def _main(cfg: DictConfig) -> None:

@@ -98,7 +98,18 @@ def test_tiny_run_leaves_every_artifact(tmp_path):
     assert len(list((run / "checkpoints").glob("*.pt"))) == 2
     summary = json.loads((run / "summary.json").read_text())
     assert summary["learner"] == "rf_rlsc" and len(summary["settings"]["batch"]["per_day"]) == 3
+    assert not (run / "controllers").exists()
     # the same command again resumes: nothing recomputed, same results
     before = (run / "results.csv").read_text()
     again = cli(["+scenario=days", *TINY], tmp_path)
     assert again.returncode == 0 and (run / "results.csv").read_text() == before
+
+
+def test_export_at_the_end_of_a_run(tmp_path):
+    result = cli(["+scenario=days", "preprocessing=causal", "export.enabled=true", *TINY], tmp_path)
+    assert result.returncode == 0, result.stderr
+    controllers = list((tmp_path / "run" / "controllers").glob("*.pt"))
+    assert [p.name for p in controllers] == ["P01__0-1-2__incremental.pt"]
+    import torch
+
+    assert torch.jit.load(str(controllers[0])).hop == 50

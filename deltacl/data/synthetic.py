@@ -52,7 +52,7 @@ Day-to-day shift (day k relative to day 0 of the same subject, every term scaled
 - Calibration (seed 0, DELTA size, notch + 20-500 Hz, 200 ms RMS windows, per-day min-max):
   1-NN trained on day-0 reps 1-2 scores 0.97 on day-0 reps 3-10 and 0.81-0.95 on days 1-5
   (0.97-0.99 with shift=0); ridge (RLSC, lambda 0.1) 0.62-0.84; retrained with each day's reps
-  1-2 it is back at ~0.96-1.0.
+  1-2 (plus day 0's) it is back at 0.92-1.0.
 
 Determinism: every draw comes from ``np.random.default_rng(SeedSequence((seed, subject, day,
 purpose)))``, so one day generated alone equals that day of a full run, and the same config
@@ -61,13 +61,14 @@ scaled by it, so ``shift`` changes the shift and nothing else.
 
 Example:
     >>> import tempfile
-    >>> ds = SyntheticDelta(cache_dir=tempfile.mkdtemp(), n_days=2, fs=1000.0,
-    ...                     repetition_s=0.5, n_repetitions=2)
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> ds = SyntheticDelta(cache_dir=tmp.name, n_days=2, fs=1000.0, repetition_s=0.5, n_repetitions=2)
     >>> ds.subjects()
     ['P01']
     >>> recs = ds.load_subject("P01")
     >>> len(recs), tuple(recs[0].emg.shape), recs[0].class_names[1]
     (2, (7000, 64), 'hand_closing')
+    >>> tmp.cleanup()
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ from deltacl.data.recording import Recording
 from deltacl.errors import ConfigError
 
 #: Bumped whenever the generated signals change; part of the cache key and the manifest.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 MANIFEST = "manifest.json"
 
@@ -613,8 +614,9 @@ def _manifest(cfg: SyntheticConfig) -> dict[str, Any]:
 
 
 def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")  # unique: safe with concurrent writers
     try:
+        os.fchmod(fd, 0o644)  # mkstemp makes it owner-only; the cache may be shared
         with os.fdopen(fd, "w") as f:
             json.dump(data, f, indent=2, sort_keys=True)
             f.flush()
@@ -638,9 +640,11 @@ def write_dataset(root: str | os.PathLike, cfg: SyntheticConfig) -> Path:
     Example:
         >>> import tempfile
         >>> cfg = SyntheticConfig(n_days=1, fs=1000.0, repetition_s=0.25, n_repetitions=1)
-        >>> root = write_dataset(tempfile.mkdtemp(), cfg)
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> root = write_dataset(tmp.name, cfg)
         >>> sorted(p.name for p in root.rglob("*") if p.is_file())
         ['P01_00.h5', 'manifest.json']
+        >>> tmp.cleanup()
     """
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
@@ -688,10 +692,12 @@ class SyntheticDelta:
 
     Example:
         >>> import tempfile
-        >>> ds = SyntheticDelta(tempfile.mkdtemp(), n_days=1, fs=1000.0, repetition_s=0.25, n_repetitions=2)
+        >>> tmp = tempfile.TemporaryDirectory()
+        >>> ds = SyntheticDelta(tmp.name, n_days=1, fs=1000.0, repetition_s=0.25, n_repetitions=2)
         >>> rec = ds.load_subject("P01")[0]
         >>> rec.repetitions_of(1), rec.fs, ds.n_channels
         ([0, 1], 1000.0, 64)
+        >>> tmp.cleanup()
     """
 
     def __init__(

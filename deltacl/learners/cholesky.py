@@ -255,9 +255,13 @@ class DeferredFactor:
         torch.mul(x, 1.0 / root, out=u)
         q, h = woodbury_solve(self.r0, self.correction[:j], u)
         delta = 1.0 + float(torch.dot(u, q))
-        if not math.isfinite(delta) or delta < 1.0 - 1e-8:
-            raise ValueError(f"DeferredFactor.push: the sample gives a non-finite or unstable update (delta = {delta}; NaN/Inf in x?)")
-        if j:  # fold early once the buffer dominates A0 (cancellation ~ eps * growth)
+        if not math.isfinite(delta):
+            raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")
+        if j:
+            if delta < 1.0:  # >= 1 in exact arithmetic: rounding broke the product form; restart from a fresh R0
+                self.fold()
+                return self.push(x, beta)
+            # fold early once the buffer dominates A0 (the cancellation in q is ~ eps * growth)
             self.stale = float(torch.dot(h, h)) > _MAX_GROWTH**2 * float(torch.dot(q, q))
         torch.mul(q, 1.0 / math.sqrt(delta), out=self.correction[j])
         self.count = j + 1
