@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from deltacl.app import available, config_dir
-from deltacl.learners import REGISTRY
+from deltacl.learners import registry
 
 # A tiny synthetic dataset: 3 days, 4 repetitions of 0.5 s at 1 kHz, so a run takes seconds.
 TINY = [
@@ -39,7 +39,7 @@ def test_scenario_is_not_in_the_defaults():
 @pytest.mark.parametrize("learner", available("learner"))
 def test_every_learner_config_instantiates_a_registered_learner(learner):
     model = instantiate(compose_cfg([f"learner={learner}"]).learner)
-    assert REGISTRY[model.name] is type(model)
+    assert registry()[model.name] is type(model)
 
 
 @pytest.mark.parametrize("preprocessing", available("preprocessing"))
@@ -95,7 +95,7 @@ def test_tiny_run_leaves_every_artifact(tmp_path):
     for name in ("config.yaml", "results.csv", "summary.json"):
         assert (run / name).is_file()
     assert list((run / "tensorboard").rglob("events.out.tfevents.*"))
-    assert len(list((run / "checkpoints").glob("*.pt"))) == 2
+    assert len(list((run / "checkpoints").glob("*.pt"))) == 3
     summary = json.loads((run / "summary.json").read_text())
     assert summary["learner"] == "rf_rlsc" and len(summary["settings"]["batch"]["per_day"]) == 3
     assert not (run / "controllers").exists()

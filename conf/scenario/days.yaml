@@ -1,5 +1,5 @@
 # Domain-incremental: each recording day is one experience (SPEC §6).
 _target_: deltacl.scenarios.days.DaysScenario
 calibration_repetitions: 2        # per class: the first k repetitions train (day 1) / update (later days)
-settings: [batch, incremental]    # run side by side on identical test repetitions
+settings: [batch, incremental, joint]  # side by side on identical test repetitions (joint = retrain on all seen: upper bound)
 orders: chronological             # chronological | reverse | all | [[0,1,2,...], ...]

@@ -67,7 +67,7 @@ def write_delta_file(path: str | os.PathLike, matrix: np.ndarray) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # unique: concurrent writers never collide
     with h5py.File(tmp, "w") as f:
         f.create_dataset(path.stem, data=matrix)
     os.replace(tmp, path)

@@ -380,9 +380,9 @@ def _day_shift(cfg: SyntheticConfig, subject: int, day: int, n_muscles: int) -> 
     z_contact, z_noise = _CONTACT_SD * rng.standard_normal(n_ch), _NOISE_SD * rng.standard_normal(n_ch)
     z_hum, z_amp = _HUM_SD * rng.standard_normal(), _AMPLITUDE_SD * rng.standard_normal()
     u_spec = _COMPRESSION_MAX * rng.uniform()
-    z_mix = _MIX_DRIFT_SD * rng.standard_normal((cfg.n_classes, n_muscles))
     u_dead, dead_ch, u_noisy, noisy_ch = rng.uniform(), rng.integers(n_ch), rng.uniform(), rng.integers(n_ch)
     noisy_uv = rng.uniform(20.0, 60.0)
+    z_mix = _MIX_DRIFT_SD * rng.standard_normal((cfg.n_classes, n_muscles))  # last: its size depends on n_classes
     z_mix[0] = 0.0  # rest stays tonic
     p_fault = min(1.0, cfg.fault_probability * s)
     dead = int(dead_ch) if u_dead < p_fault else None

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 def per_day_table(summary: dict) -> str:
     settings = summary["settings"]
-    names = [s for s in ("batch", "incremental") if s in settings]
+    names = [s for s in ("batch", "incremental", "joint") if s in settings]
     lines = [
         f"Balanced accuracy per day (mean over test repetitions and streams) - learner {summary['learner']}, "
         f"normalization: {summary['norm_source']}"
     ]
-    both = len(names) == 2
+    both = "batch" in names and "incremental" in names
     header = "day  " + "".join(f"{n:>{max(9, len(n) + 2)}}" for n in names) + ("  incr-batch" if both else "")
     lines.append(header)
     widths = [max(9, len(n) + 2) for n in names]
@@ -33,12 +33,12 @@ def per_day_table(summary: dict) -> str:
         values = [settings[n]["per_day"][d] for n in names]
         row = f"{d + 1:<5}" + "".join(f"{v:>{w}.3f}" for v, w in zip(values, widths))
         if both:
-            row += f"{values[1] - values[0]:>+12.3f}"
+            row += f"{settings['incremental']['per_day'][d] - settings['batch']['per_day'][d]:>+12.3f}"
         lines.append(row)
     for label, key, sign in (("ACC", "average_accuracy", ""), ("BWT", "backward_transfer", "+"), ("FWT", "forward_transfer", "+")):
         values = [settings[n][key] for n in names]
         row = f"{label:<5}" + "".join(f"{v:>{sign}{w}.3f}" for v, w in zip(values, widths))
         if both:
-            row += f"{values[1] - values[0]:>+12.3f}"
+            row += f"{settings['incremental'][key] - settings['batch'][key]:>+12.3f}"
         lines.append(row)
     return "\n".join(lines)

@@ -4,7 +4,9 @@ For one subject and one order of its days, each *setting* is a stream:
 
 * ``batch``: fit on the first day's calibration split, never update;
 * ``incremental``: fit on the first day's calibration split; on each following day first
-  ``update`` on that day's calibration split, then test.
+  ``update`` on that day's calibration split, then test;
+* ``joint``: the upper bound: on each day re-``fit`` from scratch on the calibration splits
+  of every day seen so far (what unlimited memory and compute would give).
 
 After every experience the model is tested on the test split of every day of the order,
 which fills the accuracy matrix (:class:`~deltacl.metrics.AccuracyMatrix`); the result
@@ -32,7 +34,7 @@ from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
 from deltacl.scenarios.experiences import Experience
 
-SETTINGS = ("batch", "incremental")
+SETTINGS = ("batch", "incremental", "joint")
 
 
 def order_name(order: Sequence[int]) -> str:
@@ -55,7 +57,7 @@ class DaysScenario:
 
     Args:
         calibration_repetitions: repetitions per class in the calibration split (2 in the paper).
-        settings: which of ``("batch", "incremental")`` to run, side by side.
+        settings: which of ``("batch", "incremental", "joint")`` to run, side by side.
         orders: ``"chronological"``, ``"reverse"``, ``"all"`` (every permutation), or an
             explicit list of day orders such as ``[[0, 1, 2], [2, 0, 1]]``.
     """
@@ -96,8 +98,9 @@ class DaysScenario:
         rows: list[dict] = []
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
         cached: list[list[tuple[int, float, int]]] | None = None
+        rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
         for step, exp in enumerate(experiences):
-            changed = step == 0 or setting == "incremental"
+            changed = step == 0 or setting != "batch"
             start = time.perf_counter()
             if step == 0:
                 learner.fit(exp.calibration.x, exp.calibration.y)
@@ -105,6 +108,10 @@ class DaysScenario:
             elif setting == "incremental":
                 learner.update(exp.calibration.x, exp.calibration.y)
                 timings["update_s"] += time.perf_counter() - start
+            elif setting == "joint":
+                seen = experiences[: step + 1]
+                learner.fit(torch.cat([e.calibration.x for e in seen]), torch.cat([e.calibration.y for e in seen]))
+                timings["fit_s"] += time.perf_counter() - start
             if changed or cached is None:
                 cached = [self._test(learner, ev, n_classes, timings) for ev in experiences]
             for position, (ev, per_rep) in enumerate(zip(experiences, cached)):
@@ -115,7 +122,7 @@ class DaysScenario:
                             **meta["row"],
                             "order": order,
                             "setting": setting,
-                            "update_rule": learner.update_rule if setting == "incremental" else "none",
+                            "update_rule": rule,
                             "step": step,
                             "trained_day": exp.day,
                             "day": ev.day,

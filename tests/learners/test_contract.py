@@ -11,7 +11,9 @@ import io
 import pytest
 import torch
 
-from deltacl.learners import REGISTRY, Learner
+from deltacl.learners import Learner, registry
+
+REGISTRY = registry()
 
 SMALL: dict[str, dict] = {"rlsc": {"lam": 0.1}, "rf_rlsc": {"lam": 0.05, "gamma": 1.0, "n_features": 48, "seed": 1}}
 

@@ -46,8 +46,9 @@ def test_run_writes_tidy_rows_summary_and_checkpoints(tmp_path):
     summary = study(tmp_path)
     rows = read_rows(tmp_path / "results.csv")
     test_reps = N_REPS - 2
-    assert len(rows) == 2 * N_DAYS * N_DAYS * test_reps  # settings x steps x days x test repetitions
-    assert {r["setting"] for r in rows} == {"batch", "incremental"}
+    assert len(rows) == 3 * N_DAYS * N_DAYS * test_reps  # settings x steps x days x test repetitions
+    assert {r["setting"] for r in rows} == {"batch", "incremental", "joint"}
+    assert {r["update_rule"] for r in rows if r["setting"] == "joint"} == {"joint_retrain"}
     assert {r["update_rule"] for r in rows if r["setting"] == "incremental"} == {"exact"}
     assert {r["update_rule"] for r in rows if r["setting"] == "batch"} == {"none"}
     assert {int(r["test_repetition"]) for r in rows} == {2, 3}
@@ -56,9 +57,17 @@ def test_run_writes_tidy_rows_summary_and_checkpoints(tmp_path):
     # the batch model never changes: every step scores the same on every day
     batch = {(r["step"], r["day"], r["test_repetition"]): r["accuracy"] for r in rows if r["setting"] == "batch"}
     assert all(batch[(s, d, t)] == batch[("0", d, t)] for s, d, t in batch)
-    assert json.loads((tmp_path / "summary.json").read_text())["settings"].keys() == {"batch", "incremental"}
+    assert json.loads((tmp_path / "summary.json").read_text())["settings"].keys() == {"batch", "incremental", "joint"}
     assert len(summary["settings"]["incremental"]["per_day"]) == N_DAYS
-    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["S1__0-1-2__batch.pt", "S1__0-1-2__incremental.pt"]
+    assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["S1__0-1-2__batch.pt", "S1__0-1-2__incremental.pt", "S1__0-1-2__joint.pt"]
+
+
+def test_exact_incremental_equals_joint_retraining(tmp_path):
+    study(tmp_path)
+    rows = read_rows(tmp_path / "results.csv")
+    acc = {(r["setting"], r["step"], r["day"], r["test_repetition"]): float(r["accuracy"]) for r in rows}
+    pairs = [(v, acc[("joint", *k[1:])]) for k, v in acc.items() if k[0] == "incremental"]
+    assert pairs and all(a == b for a, b in pairs)
 
 
 def test_incremental_stream_equals_training_on_every_calibration_split(tmp_path):

@@ -1,0 +1,1 @@
+"""Micro-benchmarks of deltacl (``python -m bench``); see ``bench/__main__.py``."""

@@ -1,0 +1,233 @@
+"""Daily and per-sample updates of incremental RF-RLSC at M = 500 (float64).
+
+One DELTA day's calibration set: 2 repetitions x 7 classes x 37 windows = 518 windows of 64
+channels (uniform [0, 1] stand-ins), RF features with gamma = 0.5, lambda = 0.01, a model
+first fitted on a previous day's 518 windows. Methods:
+
+* daily update — ours: :meth:`RLSC.update` with the day's 518 feature rows (one blocked
+  rank-k re-factorization); (a) batch re-fit on all 1036 windows; (b) the original study's
+  per-sample rank-1 update ``choldate.cholupdate(R, x)`` followed by two triangular solves
+  (``scipy.linalg.solve_triangular``) per sample for ``W``.
+* streaming — ours: :meth:`RFRLSC.learn_one` per raw window (feature map included); the
+  previous semiseparable :func:`rank_one_update` step; and (b) per sample, on precomputed
+  features. Median and p99 over all streamed samples.
+
+Daily-update times exclude the RF feature map (common to every method; printed on its own
+row); streaming times for ``learn_one`` include it (baseline (b) gets the features free).
+Errors are ``max |W - W_batch|`` against a batch fit on everything seen.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import choldate
+import numpy as np
+import scipy.linalg
+import torch
+
+from deltacl.learners import RFRLSC, RLSC
+from deltacl.learners.cholesky import rank_one_update
+
+M, LAM, GAMMA = 500, 0.01, 0.5
+REPS, CLASSES, WINDOWS, CHANNELS = 2, 7, 37, 64
+DAILY_SPEEDUP, W_TOL, STREAM_MEDIAN_US = 50.0, 1e-8, 300.0
+
+
+@dataclass
+class Row:
+    """One line of the table; times in seconds."""
+
+    method: str
+    median: float
+    p99: float | None = None
+    ratio: float | None = None  # time of baseline (b) / this time
+    error: float | None = None  # max |W - W_batch|
+    target: str = ""
+
+
+def day(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A day's calibration set: windows ``(518, 64)`` in [0, 1], labels ``(518,)`` in rep/class blocks."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(REPS * CLASSES * WINDOWS, CHANNELS, generator=g, dtype=torch.float64)
+    y = torch.arange(CLASSES).repeat_interleave(WINDOWS).repeat(REPS)
+    return x, y
+
+
+def one_hot(y: torch.Tensor) -> np.ndarray:
+    """``(n, 7)`` float64 targets."""
+    return torch.nn.functional.one_hot(y, CLASSES).double().numpy()
+
+
+def median_time(fn: Callable[[], object], setup: Callable[[], object], repeats: int) -> tuple[float, object]:
+    """Median wall time of ``fn(setup())`` over ``repeats`` (after one warm-up), and the last result."""
+    out = fn(setup())
+    times = []
+    for _ in range(repeats):
+        arg = setup()
+        start = time.perf_counter()
+        out = fn(arg)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)), out
+
+
+# -- baseline (b): the original study's per-sample update --------------------------------
+def choldate_step(r: np.ndarray, b: np.ndarray, phi: np.ndarray, label: int) -> np.ndarray:
+    """One sample: ``R <- chol(R^T R + phi phi^T)`` in place, ``b += phi e_y^T``, ``W = R^{-1} R^{-T} b``."""
+    choldate.cholupdate(r, phi.copy())  # modifies both arguments in place
+    b[:, label] += phi
+    z = scipy.linalg.solve_triangular(r, b, trans="T", check_finite=False)
+    return scipy.linalg.solve_triangular(r, z, check_finite=False)
+
+
+def choldate_state(model: RLSC) -> tuple[np.ndarray, np.ndarray]:
+    """Copies of ``R (m, m)`` and ``b (m, c)`` as C-ordered float64 arrays."""
+    return np.ascontiguousarray(model.factor.numpy()).copy(), model.targets.numpy().copy()
+
+
+def choldate_day(state: tuple[np.ndarray, np.ndarray], phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    r, b = state
+    w = None
+    for i in range(phi.shape[0]):
+        w = choldate_step(r, b, phi[i], int(y[i]))
+    return w
+
+
+# -- the previous streaming step (semiseparable rank-1 update of R itself) ----------------
+class SemiseparableStream:
+    """The per-sample update before the deferred factor: ``rank_one_update`` on ``R`` + ``W`` step."""
+
+    def __init__(self, model: RLSC) -> None:
+        self.model = model
+        self.r = model.factor.clone()
+        self.buffers = (torch.empty_like(self.r), torch.empty_like(self.r))
+        self.weights = model.weights.clone()
+
+    def learn_one(self, x: torch.Tensor, y: int) -> None:
+        phi = self.model.transform(self.model._check_x(x[None]))[0]
+        old = self.r
+        self.r, gain = rank_one_update(old, phi, 1.0, self.buffers)
+        self.buffers = (old, self.buffers[1])
+        residual = -(phi @ self.weights)
+        residual[y] += 1.0
+        self.weights.add_(torch.outer(gain, residual))
+
+
+def stream_times(step: Callable[[int], object], n: int) -> np.ndarray:
+    """Per-sample wall times ``(n,)`` of ``step(i)`` for ``i < n``."""
+    times = np.empty(n)
+    for i in range(n):
+        start = time.perf_counter()
+        step(i)
+        times[i] = time.perf_counter() - start
+    return times
+
+
+# -- the benchmark -----------------------------------------------------------------------
+def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tensor, torch.Tensor], repeats: int) -> list[Row]:
+    rf = RFRLSC(lam=LAM, gamma=GAMMA, n_features=M, seed=0)
+    rf.fit(*prev)
+    phi_prev, phi_day = rf.transform(prev[0]), rf.transform(today[0])
+    phi_all, y_all = torch.cat([phi_prev, phi_day]), torch.cat([prev[1], today[1]])
+    base = RLSC(lam=LAM).fit(phi_prev, prev[1])
+    base.factor  # noqa: B018 - a plain, folded state to copy
+
+    t_feat, _ = median_time(lambda x: rf.transform(x), lambda: today[0], repeats)
+    t_batch, batch = median_time(lambda _: RLSC(lam=LAM).fit(phi_all, y_all), lambda: None, repeats)
+    w_batch = batch.weights
+    t_ours, ours = median_time(lambda m: m.update(phi_day, today[1]), lambda: copy.deepcopy(base), repeats)
+    phi_np, y_np = phi_day.numpy(), today[1].numpy()
+    t_b, w_b = median_time(lambda s: choldate_day(s, phi_np, y_np), lambda: choldate_state(base), max(1, repeats // 2))
+
+    err_ours = float((ours.weights - w_batch).abs().max())
+    err_b = float(np.abs(w_b - w_batch.numpy()).max())
+    ok = t_b / t_ours >= DAILY_SPEEDUP and err_ours <= W_TOL
+    return [
+        Row("daily: ours, RLSC.update (blocked rank-k, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
+        Row("daily: (a) batch re-fit on all 1036 windows", t_batch, None, t_b / t_batch, 0.0),
+        Row("daily: (b) choldate.cholupdate + 2 solves / sample", t_b, None, 1.0, err_b),
+        Row("daily: RF feature map of 518 windows (not in the above)", t_feat),
+    ]
+
+
+def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tensor, torch.Tensor], repeats: int, n: int) -> list[Row]:
+    base = RFRLSC(lam=LAM, gamma=GAMMA, n_features=M, seed=0).fit(*prev)
+    x, y = today[0][:n], today[1][:n]
+    ys = y.tolist()
+    phi_np = base.transform(x).numpy()
+    w_batch = RFRLSC(lam=LAM, gamma=GAMMA, n_features=M, seed=0).fit(torch.cat([prev[0], x]), torch.cat([prev[1], y])).weights
+
+    def ours() -> tuple[np.ndarray, torch.Tensor]:
+        model = copy.deepcopy(base)
+        times = stream_times(lambda i: model.learn_one(x[i], ys[i]), n)
+        return times, model.weights
+
+    def previous() -> tuple[np.ndarray, torch.Tensor]:
+        stream = SemiseparableStream(copy.deepcopy(base))
+        times = stream_times(lambda i: stream.learn_one(x[i], ys[i]), n)
+        return times, stream.weights
+
+    def original() -> tuple[np.ndarray, torch.Tensor]:
+        r, b = choldate_state(base)
+        out: list[np.ndarray] = []
+        times = stream_times(lambda i: out.append(choldate_step(r, b, phi_np[i], ys[i])), n)
+        return times, torch.from_numpy(out[-1])
+
+    results: dict[str, tuple[np.ndarray, float]] = {}
+    methods = {"ours": ours, "previous": previous, "original": original}
+    for fn in methods.values():  # warm-up
+        fn()
+    pooled: dict[str, list[np.ndarray]] = {k: [] for k in methods}
+    for _ in range(repeats):
+        for key, fn in methods.items():  # interleaved, so load spikes hit all methods alike
+            times, weights = fn()
+            pooled[key].append(times)
+            results[key] = (times, float((weights - w_batch).abs().max()))
+    stats = {k: (float(np.median(np.concatenate(v))), float(np.percentile(np.concatenate(v), 99))) for k, v in pooled.items()}
+    t_b = stats["original"][0]
+    ok = stats["ours"][0] <= STREAM_MEDIAN_US * 1e-6
+    total = n * repeats
+    return [
+        Row(f"stream: ours, RFRLSC.learn_one (deferred, J={base.fold_every}) [{total}]", *stats["ours"], t_b / stats["ours"][0], results["ours"][1], f"{'PASS' if ok else 'FAIL'} (median <= {STREAM_MEDIAN_US:.0f} us)"),
+        Row(f"stream: previous, semiseparable rank_one_update [{total}]", *stats["previous"], t_b / stats["previous"][0], results["previous"][1]),
+        Row(f"stream: (b) choldate.cholupdate + 2 solves [{total}]", *stats["original"], 1.0, results["original"][1]),
+    ]
+
+
+def fmt_time(seconds: float | None) -> str:
+    if seconds is None:
+        return "-"
+    return f"{seconds * 1e6:.0f} us" if seconds < 1e-3 else f"{seconds * 1e3:.2f} ms"
+
+
+def table(rows: list[Row]) -> str:
+    head = ("method", "median", "p99", "vs (b)", "max|W-W_batch|", "target")
+    lines = [
+        (
+            r.method,
+            fmt_time(r.median),
+            fmt_time(r.p99),
+            "-" if r.ratio is None else f"{r.ratio:.1f}x",
+            "-" if r.error is None else f"{r.error:.1e}",
+            r.target,
+        )
+        for r in rows
+    ]
+    widths = [max(len(str(c)) for c in col) for col in zip(head, *lines)]
+    out = [" | ".join(str(c).ljust(w) for c, w in zip(head, widths)), "-+-".join("-" * w for w in widths)]
+    out += [" | ".join(str(c).ljust(w) for c, w in zip(line, widths)) for line in lines]
+    return "\n".join(out)
+
+
+def run(repeats: int | None = None, quick: bool = False) -> bool:
+    """Print the table; True when every target passed."""
+    repeats = repeats or (3 if quick else 7)
+    n_stream = 300 if quick else REPS * CLASSES * WINDOWS
+    prev, today = day(0), day(1)
+    rows = daily_rows(prev, today, repeats) + streaming_rows(prev, today, max(1, repeats // 2), n_stream)
+    print(f"M={M}, lambda={LAM}, gamma={GAMMA}, day = {REPS} reps x {CLASSES} classes x {WINDOWS} windows x {CHANNELS} channels, float64, repeats={repeats}")
+    print(table(rows))
+    return all(not r.target or r.target.startswith("PASS") for r in rows)
