@@ -1,8 +1,10 @@
 # deltacl defaults. The scenario is deliberately NOT in the defaults list: choose it with
 #   python -m deltacl +scenario=days
+# preprocessing comes before dataset so that a dataset file (e.g. flexemg, 1 kHz) can set
+# the preprocessing values its sampling rate needs; the command line still overrides both.
 defaults:
-  - dataset: synthetic
   - preprocessing: zero_phase
+  - dataset: synthetic
   - learner: rf_rlsc
   - selection: none
   - logger: tensorboard
