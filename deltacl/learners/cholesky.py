@@ -43,7 +43,8 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
 * :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``. Only
   the upper triangle of the Gram is formed, block column by block column, skipping the zero
   lower part of ``R`` (:func:`gram_upper`): ``~k m^2 + 2 m^3 / 3`` flops instead of
-  ``2 (k + m) m^2``; a known exact Gram (``gram=``) skips ``R^T R`` altogether.
+  ``2 (k + m) m^2``; a known exact Gram (``gram=``) skips ``R^T R`` altogether
+  (:func:`add_gram_upper`).
 
 All are exact in exact arithmetic; the tests check them against a batch factorization.
 
@@ -128,13 +129,30 @@ def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0
     gram = torch.zeros(m, m, dtype=r.dtype)
     for c0 in range(0, m, block):
         c1 = min(m, c0 + block)
-        part = torch.mm(r[:c1, :c1].T, r[:c1, c0:c1])
-        if beta != 1.0:
-            part.mul_(beta)
+        part = gram[:c1, c0:c1]  # a strided view: gemm writes it in place (no temporary)
+        part.addmm_(r[:c1, :c1].T, r[:c1, c0:c1], beta=0.0, alpha=beta)
         if x is not None:
             part.addmm_(x[:, :c1].T, x[:, c0:c1])
-        gram[:c1, c0:c1] = part
     return gram
+
+
+def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block: int = 128) -> torch.Tensor:
+    """``out <- beta * out + X^T X`` in place, on and above the diagonal blocks only.
+
+    Args:
+        out: ``(m, m)`` Gram whose upper triangle is read (entries below the diagonal blocks
+            are left as they are).
+        x: ``(k, m)`` samples.
+        beta: weight of the old ``out``.
+        block: block-column width, as in :func:`gram_upper`.
+    Returns:
+        ``out``.
+    """
+    m = out.shape[0]
+    for c0 in range(0, m, block):
+        c1 = min(m, c0 + block)
+        out[:c1, c0:c1].addmm_(x[:, :c1].T, x[:, c0:c1], beta=beta)
+    return out
 
 
 def rank_k_update(r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, gram: torch.Tensor | None = None) -> torch.Tensor:
@@ -151,8 +169,7 @@ def rank_k_update(r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, gram: tor
     """
     if gram is None:
         return cholesky_upper(gram_upper(r, x, beta))
-    new = torch.addmm(gram, x.T, x, beta=beta)
-    return cholesky_upper(new)
+    return cholesky_upper(add_gram_upper(gram.clone(), x, beta))
 
 
 def cholesky_upper(a: torch.Tensor) -> torch.Tensor:
@@ -283,8 +300,7 @@ class DeferredFactor:
         """``R0 <- chol(s (A0 + U^T U))``; empties the buffer. Returns the new ``R0``."""
         gram = self.gram if self.gram is not None else gram_upper(self.r0)
         if self.count:
-            u = self.samples[: self.count]
-            gram.addmm_(u.T, u)
+            add_gram_upper(gram, self.samples[: self.count])
         if self.scale != 1.0:
             gram.mul_(self.scale)
         self.r0 = cholesky_upper(gram)

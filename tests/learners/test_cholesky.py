@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from deltacl.learners.cholesky import (
     DeferredFactor,
+    add_gram_upper,
     cholesky_upper,
     gram_upper,
     rank_k_update,
@@ -83,6 +84,17 @@ def test_gram_upper_is_the_upper_triangle_of_the_gram(m: int, k: int, block: int
     full = beta * a + (x.T @ x if x is not None else 0.0)
     got = gram_upper(r, x, beta, block=block)
     assert (torch.triu(got) - torch.triu(full)).abs().max() <= TOL * float(full.abs().max())
+
+
+@FAST
+@given(m=st.integers(1, 30), k=st.integers(1, 20), block=st.integers(1, 12), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0))
+def test_add_gram_upper_updates_the_upper_triangle_in_place(m: int, k: int, block: int, seed: int, beta: float) -> None:
+    a, _ = spd_factor(m, seed)
+    x = samples(k, m, seed)
+    out = a.clone()
+    assert add_gram_upper(out, x, beta, block=block) is out
+    full = beta * a + x.T @ x
+    assert (torch.triu(out) - torch.triu(full)).abs().max() <= TOL * float(full.abs().max())
 
 
 @FAST
@@ -164,6 +176,7 @@ def test_kernels_are_torchscript_compatible() -> None:
         (solve_vector, (r, x[0])),
         (rank_k_update, (r, x, 0.9)),
         (gram_upper, (r, x, 0.9, 2)),
+        (add_gram_upper, (r.T @ r, x, 0.9, 2)),
     ):
         scripted = torch.jit.script(fn)
         assert torch.allclose(scripted(*args), fn(*args), atol=1e-12, rtol=0)

@@ -1,0 +1,497 @@
+"""The flexemg recordings (Moin et al., ISCAS 2018; GitHub ``a-moin/flexemg``): real HD-sEMG.
+
+The project's real-data test bed (``shared/data/flexemg``, see its ``ORIGIN.md``): one
+subject, 64 channels, 1 kHz, 60 Hz mains, rest + 4 gestures, three sessions on three
+different days. On disk::
+
+    <root>/data/001-Session1Train/001-001.mat ... 001-010.mat    session 1 (2017-10-27)
+    <root>/data/001-Session1Test/...                              session 1, 10 more trials
+    <root>/data/001-Session2Test/...                              session 2 (2017-10-28)
+    <root>/data/001-Session3Train/...  <root>/data/001-Session3Test/...   session 3 (2017-11-17)
+
+(``<root>`` may also be the ``data`` folder itself.) Folder names are
+``<subject>-Session<k><Train|Test>``; every ``.mat`` file is one *trial*: ``raw`` (28000, 96)
+ADC counts, of which columns 0..63 are the EMG, and a struct ``p`` with ``lsbmV`` (mV per
+count), ``labelnames`` (``Fist, Raise, Lower, Open``), ``sequence`` (the order of the four
+gestures in this trial, values 1..4) and ``timerest`` = ``timegest`` = 5000 samples.
+
+How a subject becomes :class:`~deltacl.data.recording.Recording` days:
+
+* **Days**: one per session, ordered by the session number (Session1 = day 0, ...). Train and
+  Test folders of one session are the same day. ``Recording.date`` is the ISO date of the
+  session's earliest MAT-header time ("Created on"), or ``None`` when no header is readable.
+* **Repetitions**: inside a day the trials are numbered 0..n-1 and trial ``r`` is
+  repetition ``r`` of *every* class. With ``trial_order="folder"`` (default) the Train
+  files come first, then the Test files, each sorted by file name; ``trial_order="time"``
+  sorts them by MAT-header time instead. (The header times show that in sessions 1 and 3
+  the Test trials were recorded *before* the Train trials, so the two orders pick different
+  calibration trials: "folder" calibrates on the original authors' training trials,
+  "time" on what was recorded first that day, as a device would.)
+* **Runs**: each trial is its own continuous acquisition: ``run_starts`` = every trial's
+  first sample.
+* **Labels** (per trial, from the timing): samples ``[0, timerest)`` rest (class 0), then
+  four holds of ``timegest`` samples with the gestures of ``p.sequence`` (class ``k`` =
+  ``labelnames[k - 1]``), then rest up to the end. ``trim`` (0.2 = the original authors'
+  choice) marks that fraction of every period at *both* ends as
+  :data:`~deltacl.data.recording.UNLABELED` (transitions): the four holds and the first rest
+  period alike. Trimmed samples stay in the signal, so filters see continuous data.
+* **Rest**: the first rest period of a trial is that trial's rest repetition. The final rest
+  period (25000..28000) is UNLABELED: a (class, repetition) must be one contiguous block, and
+  the first period alone already gives rest as much data as each gesture.
+* **Classes**: ``0 rest, 1 fist, 2 raise, 3 lower, 4 open`` (``p.labelnames`` lower-cased).
+* **Signal**: EMG columns 0..63 only, ``raw * p.lsbmV`` in millivolts as float32 (exact: the
+  counts times 25 * 2**-13). The large DC offset (about 30 mV) is kept: the band-pass removes it.
+
+Checks (each a :class:`~deltacl.errors.DataFormatError` naming the file and field): unreadable
+file, missing ``raw``/``p``/``p.<field>``, ``raw`` not ``(timerest + 4 timegest + trailing
+rest, >= 64)`` (28000 rows by default), non-numeric or non-finite values, ``p.sequence`` not a
+permutation of 1..4, ``timerest``/``timegest`` not the expected 5000, labelnames not the
+documented four, ``lsbmV`` not a positive number. Columns 64..95 must be zero, but two of the
+50 real files carry isolated non-zero values there (6 values in one row of
+Session1Test/001-008, one value in Session1Train/001-010) while their EMG looks normal, so the
+default (``extra_columns="warn"``) warns and ignores those columns; ``"error"`` refuses the
+file, ``"ignore"`` is silent.
+
+Example:
+    >>> import tempfile, numpy as np, scipy.io
+    >>> root = Path(tempfile.mkdtemp())
+    >>> raw = np.full((28000, 96), 10000, np.uint16); raw[:, 64:] = 0
+    >>> p = {"lsbmV": 0.0030517578125, "labelnames": np.array(FLEXEMG_GESTURES, dtype=object),
+    ...      "sequence": np.array([3, 4, 2, 1]), "timerest": 5000, "timegest": 5000}
+    >>> for k, kind in ((1, "Train"), (2, "Test")):
+    ...     (root / f"001-Session{k}{kind}").mkdir()
+    ...     scipy.io.savemat(root / f"001-Session{k}{kind}" / "001-001.mat", {"raw": raw, "p": p})
+    >>> ds = FlexEMGDataset(root)
+    >>> ds.subjects()
+    ['001']
+    >>> day0 = ds.load_subject("001")[0]
+    >>> day0.labels[[100, 2500, 5100, 7500, 12500, 26000]].tolist()  # trim 0.2: 100 and 5100 trimmed
+    [-1, 0, -1, 3, 4, -1]
+    >>> round(float(day0.emg[0, 0]), 4), day0.fs, day0.powerline, day0.class_names[1]
+    (30.5176, 1000.0, 60.0, 'fist')
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from deltacl.data.recording import UNLABELED, Recording
+from deltacl.errors import ConfigError, DataFormatError
+
+#: The gesture names stored in every file's ``p.labelnames``, in label order (labels 1..4).
+FLEXEMG_GESTURES: tuple[str, ...] = ("Fist", "Raise", "Lower", "Open")
+#: Class names of the recordings: rest, then the gestures lower-cased.
+FLEXEMG_CLASSES: tuple[str, ...] = ("rest",) + tuple(g.lower() for g in FLEXEMG_GESTURES)
+FLEXEMG_FS = 1000.0
+FLEXEMG_POWERLINE = 60.0
+FLEXEMG_CHANNELS = 64
+DEFAULT_ROOT = "../shared/data/flexemg"
+TRIAL_ORDERS = ("folder", "time")
+EXTRA_COLUMN_POLICIES = ("warn", "error", "ignore")
+
+_SESSION_DIR = re.compile(r"^(?P<subject>.+)-Session(?P<session>\d+)(?P<kind>Train|Test)$")
+_KIND_ORDER = {"Train": 0, "Test": 1}
+_CREATED = re.compile(rb"Created on:\s*\w{3}\s+(\w{3})\s+(\d{1,2})\s+(\d{1,2}):(\d{2}):(\d{2})\s+(\d{4})")
+_MONTHS = {m: i + 1 for i, m in enumerate(("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec"))}
+
+
+@dataclass(frozen=True)
+class TrialFormat:
+    """What a trial file must look like.
+
+    Attributes:
+        timerest: samples of the first rest period (``p.timerest`` must equal it).
+        timegest: samples of each gesture hold (``p.timegest`` must equal it).
+        n_samples: rows of ``raw``; ``None`` = any length >= ``timerest + 4 * timegest``.
+        extra_columns: what non-zero values in the columns after the 64 EMG ones do:
+            ``"warn"``, ``"error"`` or ``"ignore"``.
+    """
+
+    timerest: int = 5000
+    timegest: int = 5000
+    n_samples: int | None = 28000
+    extra_columns: str = "warn"
+
+    @property
+    def min_samples(self) -> int:
+        return self.timerest + len(FLEXEMG_GESTURES) * self.timegest
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial file read and checked.
+
+    Attributes:
+        path: the ``.mat`` file.
+        session: session number (the day), ``kind``: ``"Train"`` or ``"Test"`` (its folder).
+        counts: ``(n, 64)`` EMG columns of ``raw`` as stored (ADC counts).
+        lsb: millivolts per count (``p.lsbmV``).
+        sequence: the four gesture labels (1..4) in hold order.
+        created: the MAT-header time, ``None`` if unreadable.
+    """
+
+    path: Path
+    session: int
+    kind: str
+    counts: np.ndarray = field(repr=False)
+    lsb: float
+    sequence: tuple[int, ...]
+    created: datetime | None
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.counts.shape[0])
+
+    def millivolts(self, out: np.ndarray | None = None) -> np.ndarray:
+        """``(n, 64)`` float32 EMG in mV, written into ``out`` when given."""
+        if out is None:
+            out = np.empty(self.counts.shape, np.float32)
+        np.multiply(self.counts, np.float32(self.lsb), out=out, casting="unsafe")
+        return out
+
+
+def header_time(header: bytes | str | None) -> datetime | None:
+    """The "Created on" time of a MAT-file header, or ``None``.
+
+    Example:
+        >>> header_time(b"MATLAB 5.0 MAT-file, Platform: PCWIN, Created on: Fri Oct 27 16:33:09 2017")
+        datetime.datetime(2017, 10, 27, 16, 33, 9)
+        >>> header_time(b"MATLAB 5.0 MAT-file written by someone") is None
+        True
+    """
+    if isinstance(header, str):
+        header = header.encode("latin-1", "replace")
+    match = _CREATED.search(header or b"")
+    if not match or match.group(1).decode() not in _MONTHS:
+        return None
+    month = _MONTHS[match.group(1).decode()]
+    day, hour, minute, second, year = (int(g) for g in match.group(2, 3, 4, 5, 6))
+    try:
+        return datetime(year, month, day, hour, minute, second)
+    except ValueError:
+        return None
+
+
+def trial_labels(n: int, sequence: Sequence[int], timerest: int, timegest: int, trim: float) -> np.ndarray:
+    """Per-sample labels of one trial from its timing.
+
+    Args:
+        n: samples in the trial (>= ``timerest + 4 * timegest``).
+        sequence: gesture label (1..4) of each of the four holds, in order.
+        trim: fraction of every period (first rest and holds) left UNLABELED at both ends.
+    Returns:
+        ``(n,)`` int64: 0 in the (trimmed) first rest period, the gesture inside each
+        (trimmed) hold, :data:`UNLABELED` elsewhere (trims and the final rest period).
+
+    Example:
+        >>> lab = trial_labels(55, [2, 1, 4, 3], timerest=10, timegest=10, trim=0.2)
+        >>> lab[:20].tolist()
+        [-1, -1, 0, 0, 0, 0, 0, 0, -1, -1, -1, -1, 2, 2, 2, 2, 2, 2, -1, -1]
+        >>> lab[46:].tolist()
+        [3, 3, -1, -1, -1, -1, -1, -1, -1]
+    """
+    labels = np.full(n, UNLABELED, dtype=np.int64)
+    rest_cut = int(round(trim * timerest))
+    labels[rest_cut : timerest - rest_cut] = 0
+    hold_cut = int(round(trim * timegest))
+    for j, gesture in enumerate(sequence):
+        start = timerest + j * timegest
+        labels[start + hold_cut : start + timegest - hold_cut] = int(gesture)
+    return labels
+
+
+def read_trial(path: Path, session: int, kind: str, fmt: TrialFormat = TrialFormat()) -> Trial:
+    """Load and check one trial file (see the module docstring for the checks)."""
+    mat = _loadmat(path)
+    raw = _raw_matrix(path, mat, fmt)
+    p = _struct(path, mat)
+    _check_period(path, p, "timerest", fmt.timerest)
+    _check_period(path, p, "timegest", fmt.timegest)
+    _check_labelnames(path, p)
+    sequence = _sequence(path, p)
+    lsb = _lsb(path, p)
+    _check_extra_columns(path, raw, fmt.extra_columns)
+    return Trial(path, session, kind, raw[:, :FLEXEMG_CHANNELS], lsb, sequence, header_time(mat.get("__header__")))
+
+
+def _loadmat(path: Path) -> dict[str, Any]:
+    import scipy.io
+
+    try:
+        return scipy.io.loadmat(path, squeeze_me=True, struct_as_record=False)
+    except Exception as exc:  # scipy raises many types (MatReadError, ValueError, NotImplementedError for v7.3, ...)
+        raise DataFormatError(path, "file", "a MATLAB v5/v7 .mat file readable by scipy.io.loadmat", f"unreadable ({type(exc).__name__}: {exc})") from None
+
+
+def _raw_matrix(path: Path, mat: dict[str, Any], fmt: TrialFormat) -> np.ndarray:
+    if "raw" not in mat:
+        raise DataFormatError(path, "raw", "a (samples, 96) matrix of ADC counts", f"no such variable (variables: {_variables(mat)})")
+    raw = np.asarray(mat["raw"])
+    rows = f"{fmt.n_samples}" if fmt.n_samples is not None else f">= {fmt.min_samples} (timerest + 4 * timegest + trailing rest)"
+    expected = f"a ({rows}, >= {FLEXEMG_CHANNELS}) matrix: {FLEXEMG_CHANNELS} EMG columns first"
+    if raw.ndim != 2:
+        raise DataFormatError(path, "raw", expected, raw.shape)
+    n, cols = raw.shape
+    if cols < FLEXEMG_CHANNELS or (n != fmt.n_samples if fmt.n_samples is not None else n < fmt.min_samples):
+        hint = " (it looks transposed)" if raw.shape[::-1] == (fmt.n_samples or -1, 96) else ""
+        raise DataFormatError(path, "raw", expected + hint, raw.shape)
+    if raw.dtype == bool or not np.issubdtype(raw.dtype, np.number) or np.iscomplexobj(raw):
+        raise DataFormatError(path, "raw", "real numeric ADC counts", raw.dtype)
+    if np.issubdtype(raw.dtype, np.floating):
+        finite = np.isfinite(raw)
+        if not finite.all():
+            row, col = np.argwhere(~finite)[0]
+            raise DataFormatError(path, "raw", "finite values (no NaN/Inf)", f"{raw[row, col]} at (sample, column) = ({row}, {col})")
+    return raw
+
+
+def _struct(path: Path, mat: dict[str, Any]) -> Any:
+    if "p" not in mat:
+        raise DataFormatError(path, "p", "a struct with lsbmV, labelnames, sequence, timerest, timegest", f"no such variable (variables: {_variables(mat)})")
+    p = mat["p"]
+    if not hasattr(p, "_fieldnames"):
+        raise DataFormatError(path, "p", "a MATLAB struct", type(p).__name__)
+    return p
+
+
+def _field(path: Path, p: Any, name: str, expected: str) -> Any:
+    if name not in p._fieldnames:
+        raise DataFormatError(path, f"p.{name}", expected, f"missing (p has fields {list(p._fieldnames)})")
+    return getattr(p, name)
+
+
+def _scalar(path: Path, p: Any, name: str, expected: str) -> float:
+    value = np.asarray(_field(path, p, name, expected))
+    if value.size != 1 or value.dtype == bool or not np.issubdtype(value.dtype, np.number) or np.iscomplexobj(value):
+        raise DataFormatError(path, f"p.{name}", expected, repr(value.tolist()))
+    number = float(value.reshape(()))
+    if not np.isfinite(number):
+        raise DataFormatError(path, f"p.{name}", expected, number)
+    return number
+
+
+def _check_period(path: Path, p: Any, name: str, expected: int) -> None:
+    want = f"{expected} samples (configured timing; the labels follow from it)"
+    if _scalar(path, p, name, want) != expected:
+        raise DataFormatError(path, f"p.{name}", want, np.asarray(getattr(p, name)).tolist())
+
+
+def _check_labelnames(path: Path, p: Any) -> None:
+    want = f"the gesture names {list(FLEXEMG_GESTURES)}"
+    names = np.atleast_1d(np.asarray(_field(path, p, "labelnames", want), dtype=object)).tolist()
+    if [str(n).strip() if isinstance(n, str) else n for n in names] != list(FLEXEMG_GESTURES):
+        raise DataFormatError(path, "p.labelnames", want, names)
+
+
+def _sequence(path: Path, p: Any) -> tuple[int, ...]:
+    want = "a permutation of 1..4 (the order of the four gestures in this trial)"
+    values = np.atleast_1d(np.asarray(_field(path, p, "sequence", want)))
+    if values.ndim != 1 or values.dtype == bool or not np.issubdtype(values.dtype, np.number) or np.iscomplexobj(values):
+        raise DataFormatError(path, "p.sequence", want, repr(values.tolist()))
+    if not np.all(np.isfinite(values)) or sorted(values.tolist()) != list(range(1, len(FLEXEMG_GESTURES) + 1)):
+        raise DataFormatError(path, "p.sequence", want, values.tolist())
+    return tuple(int(v) for v in values)
+
+
+def _lsb(path: Path, p: Any) -> float:
+    want = "a positive number: millivolts per ADC count"
+    lsb = _scalar(path, p, "lsbmV", want)
+    if lsb <= 0:
+        raise DataFormatError(path, "p.lsbmV", want, lsb)
+    return lsb
+
+
+def _check_extra_columns(path: Path, raw: np.ndarray, policy: str) -> None:
+    extra = raw[:, FLEXEMG_CHANNELS:]
+    if policy == "ignore" or extra.size == 0 or not extra.any():
+        return
+    rows, cols = np.nonzero(extra)
+    where = f"{len(rows)} non-zero value(s) in {len(np.unique(rows))} row(s), first at (sample, column) = ({rows[0]}, {cols[0] + FLEXEMG_CHANNELS})"
+    field_name = f"raw[:, {FLEXEMG_CHANNELS}:]"
+    if policy == "error":
+        raise DataFormatError(path, field_name, "all zeros (only columns 0..63 are EMG)", where)
+    warnings.warn(f"{path}: field {field_name!r}: expected all zeros (only columns 0..63 are EMG), got {where}; ignored", stacklevel=3)
+
+
+def _variables(mat: dict[str, Any]) -> list[str]:
+    return sorted(k for k in mat if not k.startswith("__"))
+
+
+class FlexEMGDataset:
+    """Reads the flexemg recordings: one :class:`Recording` per session (day).
+
+    Args:
+        root: the flexemg folder (holding ``data/``) or its ``data`` folder. A relative path
+            resolves against the current working directory: the default
+            ``../shared/data/flexemg`` fits a run from the project root.
+        subjects: subject names to use (e.g. ``["001"]``); ``None`` = every subject found.
+        sessions: session numbers to use (e.g. ``[1, 3]``); ``None`` = all. Days are
+            re-numbered 0.. in session order.
+        trim: fraction of each period left UNLABELED at both ends, in ``[0, 0.5)``.
+        fs, powerline: must be 1000 Hz and 60 Hz (the files do not store them; they are
+            accepted so that the app can check the filters before loading).
+        timerest, timegest, n_samples, extra_columns: see :class:`TrialFormat`.
+        trial_order: ``"folder"`` (Train then Test, each by file name) or ``"time"``
+            (MAT-header time): which trial is repetition 0, 1, ... of a day.
+
+    Attributes:
+        fs, powerline, class_names, n_channels: as the recordings.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike = DEFAULT_ROOT,
+        subjects: Sequence[str] | None = None,
+        sessions: Sequence[int] | None = None,
+        trim: float = 0.2,
+        fs: float = FLEXEMG_FS,
+        powerline: float = FLEXEMG_POWERLINE,
+        timerest: int = 5000,
+        timegest: int = 5000,
+        n_samples: int | None = 28000,
+        extra_columns: str = "warn",
+        trial_order: str = "folder",
+    ) -> None:
+        if fs is not None and float(fs) != FLEXEMG_FS:
+            raise ConfigError("dataset.fs", f"{FLEXEMG_FS} (flexemg is sampled at 1 kHz; the files do not store a rate)", fs)
+        if powerline is not None and float(powerline) != FLEXEMG_POWERLINE:
+            raise ConfigError("dataset.powerline", f"{FLEXEMG_POWERLINE} (flexemg was recorded in the USA)", powerline)
+        if not (0.0 <= float(trim) < 0.5):
+            raise ConfigError("dataset.trim", "a fraction in [0, 0.5) of each 5 s period, cut at both ends", trim)
+        if extra_columns not in EXTRA_COLUMN_POLICIES:
+            raise ConfigError("dataset.extra_columns", f"one of {EXTRA_COLUMN_POLICIES}", extra_columns)
+        if trial_order not in TRIAL_ORDERS:
+            raise ConfigError("dataset.trial_order", f"one of {TRIAL_ORDERS}", trial_order)
+        for key, value in (("timerest", timerest), ("timegest", timegest)):
+            if int(value) != value or value < 1:
+                raise ConfigError(f"dataset.{key}", "a positive number of samples", value)
+        self.root = Path(root)
+        self.trim = float(trim)
+        self.trial_order = trial_order
+        self.format = TrialFormat(int(timerest), int(timegest), None if n_samples is None else int(n_samples), extra_columns)
+        if self.format.n_samples is not None and self.format.n_samples < self.format.min_samples:
+            raise ConfigError("dataset.n_samples", f">= timerest + 4 * timegest = {self.format.min_samples}", n_samples)
+        self._subjects = None if subjects is None else [str(s) for s in subjects]
+        self._sessions = None if sessions is None else [int(s) for s in sessions]
+        self.fs = FLEXEMG_FS
+        self.powerline = FLEXEMG_POWERLINE
+        self.class_names = FLEXEMG_CLASSES
+        self.n_channels = FLEXEMG_CHANNELS
+
+    @property
+    def data_dir(self) -> Path:
+        """The folder holding the ``<subject>-Session<k><Train|Test>`` folders."""
+        if not self.root.is_dir():
+            raise DataFormatError(self.root, "root", f"the flexemg folder (relative paths resolve against the working directory: {self.root.resolve()})", "no such folder")
+        data = self.root / "data"
+        return data if data.is_dir() else self.root
+
+    def _session_dirs(self) -> list[tuple[str, int, str, Path]]:
+        """``(subject, session, kind, folder)`` of every session folder, sorted."""
+        found = []
+        for folder in self.data_dir.iterdir():
+            match = _SESSION_DIR.match(folder.name)
+            if folder.is_dir() and match:
+                found.append((match["subject"], int(match["session"]), match["kind"], folder))
+        return sorted(found, key=lambda t: (t[0], t[1], _KIND_ORDER[t[2]]))
+
+    def subjects(self) -> list[str]:
+        """Subject names found in the folder names, sorted (``['001']``)."""
+        found = sorted({s for s, _, _, _ in self._session_dirs()})
+        if not found:
+            raise DataFormatError(self.data_dir, "root", "folders named <subject>-Session<k><Train|Test> (e.g. 001-Session1Train)", "none")
+        if self._subjects is None:
+            return found
+        missing = [s for s in self._subjects if s not in found]
+        if missing:
+            raise DataFormatError(self.data_dir, "subjects", f"subjects among {found}", missing)
+        return list(self._subjects)
+
+    def trial_files(self, subject: str) -> dict[int, list[tuple[str, Path]]]:
+        """``{session: [(kind, file), ...]}`` in session order, Train before Test, files by name."""
+        sessions: dict[int, list[tuple[str, Path]]] = {}
+        for subj, session, kind, folder in self._session_dirs():
+            if subj != subject or (self._sessions is not None and session not in self._sessions):
+                continue
+            files = sorted(p for p in folder.iterdir() if p.suffix.lower() == ".mat" and p.is_file())
+            if not files:
+                raise DataFormatError(folder, "trials", "at least one .mat trial file", "none")
+            sessions.setdefault(session, []).extend((kind, f) for f in files)
+        if self._sessions is not None and sorted(sessions) != sorted(set(self._sessions)):
+            raise DataFormatError(self.data_dir, "sessions", f"sessions of subject {subject} among {sorted(sessions)}", self._sessions)
+        if not sessions:
+            raise DataFormatError(self.data_dir, "sessions", f"at least one session folder of subject {subject}", "none")
+        return dict(sorted(sessions.items()))
+
+    def load_subject(self, subject: str) -> list[Recording]:
+        """All sessions of one subject, in session order (day 0, 1, ...)."""
+        recordings = []
+        for day, (session, files) in enumerate(self.trial_files(subject).items()):
+            trials = [read_trial(path, session, kind, self.format) for kind, path in files]
+            recordings.append(self.day_recording(subject, day, self._ordered(trials)))
+        _warn_if_dates_decrease(recordings)
+        return recordings
+
+    def _ordered(self, trials: list[Trial]) -> list[Trial]:
+        if self.trial_order == "folder":
+            return trials  # already Train then Test, each by name
+        missing = [t.path for t in trials if t.created is None]
+        if missing:
+            raise DataFormatError(missing[0], "__header__", "a 'Created on' time (trial_order='time')", "none readable")
+        return sorted(trials, key=lambda t: t.created)
+
+    def day_recording(self, subject: str, day: int, trials: list[Trial]) -> Recording:
+        """One day from its trials in repetition order (trial ``r`` = repetition ``r``)."""
+        lengths = [t.n_samples for t in trials]
+        starts = np.cumsum([0] + lengths)
+        emg = np.empty((int(starts[-1]), FLEXEMG_CHANNELS), np.float32)
+        for t, a, b in zip(trials, starts[:-1], starts[1:]):
+            t.millivolts(out=emg[a:b])
+        labels = np.concatenate([trial_labels(n, t.sequence, self.format.timerest, self.format.timegest, self.trim) for n, t in zip(lengths, trials)])
+        repetitions = np.repeat(np.arange(len(trials), dtype=np.int64), lengths)
+        times = [t.created for t in trials if t.created is not None]
+        folders = sorted({str(t.path.parent) for t in trials})
+        return Recording(
+            subject=subject,
+            day=day,
+            emg=torch.from_numpy(emg),
+            labels=torch.from_numpy(labels),
+            repetitions=torch.from_numpy(repetitions),
+            fs=self.fs,
+            powerline=self.powerline,
+            class_names=self.class_names,
+            source=" + ".join(folders),
+            date=min(times).date().isoformat() if times else None,
+            run_starts=tuple(int(s) for s in starts[:-1]),
+        )
+
+    def __repr__(self) -> str:
+        return f"FlexEMGDataset(root={str(self.root)!r}, trim={self.trim}, trial_order={self.trial_order!r})"
+
+
+def _warn_if_dates_decrease(recordings: list[Recording]) -> None:
+    dated = [r for r in recordings if r.date is not None]
+    for a, b in zip(dated, dated[1:]):
+        if b.date < a.date:
+            warnings.warn(f"{b.source}: session recorded on {b.date}, before the previous session ({a.date}); days follow the session numbers", stacklevel=3)
+
+
+__all__ = [
+    "FLEXEMG_CLASSES",
+    "FLEXEMG_GESTURES",
+    "FlexEMGDataset",
+    "Trial",
+    "TrialFormat",
+    "header_time",
+    "read_trial",
+    "trial_labels",
+]
