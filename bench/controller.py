@@ -7,6 +7,8 @@ M = 500 random features, 7 classes, float32 tick, majority vote over 5) on ONE t
     python -m bench.controller --json out.json # also the numbers as JSON
     python -m bench.controller --profile       # plus a profile of the scripted step
 
+(``run(repeats, quick)`` is the entry for the ``python -m bench`` harness.)
+
 Three pipelines do the same work per tick on the same synthetic EMG, in the same run:
 
 * ``scripted``: the Controller saved to .pt and loaded back with ``torch.jit.load``;
@@ -344,6 +346,26 @@ def format_table(rows: list[Row]) -> str:
     return "\n".join(lines + [fmt.format(*line) for line in body])
 
 
+def print_report(rows: list[Row], facts: dict) -> None:
+    """The header line, the table, and the agreement (and profile, when there is one)."""
+    print(f"controller bench: fs {FS:g} Hz, {N_CHANNELS} channels, window 400 / hop 100 samples, M = {facts['n_features']}, "
+          f"{N_CLASSES} classes, float32, vote {N_VOTE}; {facts['threads']} thread, {facts['ticks']} ticks after {facts['warmup']} warm-up, "
+          f"torch {facts['torch']}, load average {facts['load_average']}")
+    print(format_table(rows))
+    print("scripted/eager: scripted value / that row's value (< 1: the scripted controller is faster)")
+    print("decision agreement with the scripted controller: " + ", ".join(f"{k} {v:.1%}" for k, v in facts["agreement_with_scripted"].items()))
+    if "profile" in facts:
+        print(f"\nprofile of the scripted step ({min(PROFILE_TICKS, facts['warmup'] + facts['ticks'])} ticks):\n" + facts["profile"])
+
+
+def run(repeats: int | None = None, quick: bool = False) -> bool:
+    """The ``python -m bench`` entry: print the table; True when every target passed."""
+    ticks, warmup = (300, 50) if quick else (2000, 200)
+    rows, facts = run_benchmark(ticks=ticks, warmup=warmup, repeats=repeats or (3 if quick else 20))
+    print_report(rows, facts)
+    return not any(r.status == "FAIL" for r in rows)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.controller", description=__doc__.split("\n")[0])
     parser.add_argument("--ticks", type=int, default=2000, help="measured ticks per pipeline (after warm-up)")
@@ -356,13 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target fails")
     args = parser.parse_args(argv)
     rows, facts = run_benchmark(args.n_features, args.ticks, args.warmup, args.repeats, args.seed, args.profile)
-    print(f"controller bench: fs {FS:g} Hz, {N_CHANNELS} channels, window 400 / hop 100 samples, M = {args.n_features}, "
-          f"{N_CLASSES} classes, float32, vote {N_VOTE}; {facts['threads']} thread, {args.ticks} ticks after {args.warmup} warm-up, torch {facts['torch']}, load average {facts['load_average']}")
-    print(format_table(rows))
-    print("scripted/eager: scripted value / that row's value (< 1: the scripted controller is faster)")
-    print("decision agreement with the scripted controller: " + ", ".join(f"{k} {v:.1%}" for k, v in facts["agreement_with_scripted"].items()))
-    if "profile" in facts:
-        print(f"\nprofile of the scripted step ({min(PROFILE_TICKS, args.warmup + args.ticks)} ticks):\n" + facts["profile"])
+    print_report(rows, facts)
     if args.json is not None:
         args.json.write_text(json.dumps({"rows": [asdict(r) | {"status": r.status} for r in rows], "facts": facts}, indent=2))
     failed = any(r.status == "FAIL" for r in rows)

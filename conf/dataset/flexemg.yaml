@@ -20,4 +20,3 @@ dataset:
   timegest: 5000                 # expected p.timegest (samples)
   n_samples: 28000               # expected rows of raw; null = any length >= timerest + 4 * timegest
   extra_columns: warn            # non-zero values in raw columns 64..95: warn | error | ignore
-  trial_order: folder            # repetition order inside a day: folder (Train then Test, by name) | time (MAT header)

@@ -3,3 +3,4 @@ _target_: deltacl.scenarios.days.DaysScenario
 calibration_repetitions: 2        # per class: the first k repetitions train (day 1) / update (later days)
 settings: [batch, incremental, joint]  # side by side on identical test repetitions (joint = retrain on all seen: upper bound)
 orders: chronological             # chronological | reverse | all | [[0,1,2,...], ...]
+evaluate: matrix                  # matrix: every day after every experience | summary: only what per-day, ACC, BWT, FWT need

@@ -21,12 +21,10 @@ How a subject becomes :class:`~deltacl.data.recording.Recording` days:
   Test folders of one session are the same day. ``Recording.date`` is the ISO date of the
   session's earliest MAT-header time ("Created on"), or ``None`` when no header is readable.
 * **Repetitions**: inside a day the trials are numbered 0..n-1 and trial ``r`` is
-  repetition ``r`` of *every* class. With ``trial_order="folder"`` (default) the Train
-  files come first, then the Test files, each sorted by file name; ``trial_order="time"``
-  sorts them by MAT-header time instead. (The header times show that in sessions 1 and 3
-  the Test trials were recorded *before* the Train trials, so the two orders pick different
-  calibration trials: "folder" calibrates on the original authors' training trials,
-  "time" on what was recorded first that day, as a device would.)
+  repetition ``r`` of *every* class: first the Train files, then the Test files, each
+  sorted by file name. On the real files this is also the recording order (the MAT-header
+  times increase along it in every session), so the calibration repetitions (the first two)
+  are the first two trials recorded that day, as on a device.
 * **Runs**: each trial is its own continuous acquisition: ``run_starts`` = every trial's
   first sample.
 * **Labels** (per trial, from the timing): samples ``[0, timerest)`` rest (class 0), then
@@ -95,7 +93,6 @@ FLEXEMG_FS = 1000.0
 FLEXEMG_POWERLINE = 60.0
 FLEXEMG_CHANNELS = 64
 DEFAULT_ROOT = "../shared/data/flexemg"
-TRIAL_ORDERS = ("folder", "time")
 EXTRA_COLUMN_POLICIES = ("warn", "error", "ignore")
 
 _SESSION_DIR = re.compile(r"^(?P<subject>.+)-Session(?P<session>\d+)(?P<kind>Train|Test)$")
@@ -340,8 +337,6 @@ class FlexEMGDataset:
         fs, powerline: must be 1000 Hz and 60 Hz (the files do not store them; they are
             accepted so that the app can check the filters before loading).
         timerest, timegest, n_samples, extra_columns: see :class:`TrialFormat`.
-        trial_order: ``"folder"`` (Train then Test, each by file name) or ``"time"``
-            (MAT-header time): which trial is repetition 0, 1, ... of a day.
 
     Attributes:
         fs, powerline, class_names, n_channels: as the recordings.
@@ -359,7 +354,6 @@ class FlexEMGDataset:
         timegest: int = 5000,
         n_samples: int | None = 28000,
         extra_columns: str = "warn",
-        trial_order: str = "folder",
     ) -> None:
         if fs is not None and float(fs) != FLEXEMG_FS:
             raise ConfigError("dataset.fs", f"{FLEXEMG_FS} (flexemg is sampled at 1 kHz; the files do not store a rate)", fs)
@@ -369,14 +363,11 @@ class FlexEMGDataset:
             raise ConfigError("dataset.trim", "a fraction in [0, 0.5) of each 5 s period, cut at both ends", trim)
         if extra_columns not in EXTRA_COLUMN_POLICIES:
             raise ConfigError("dataset.extra_columns", f"one of {EXTRA_COLUMN_POLICIES}", extra_columns)
-        if trial_order not in TRIAL_ORDERS:
-            raise ConfigError("dataset.trial_order", f"one of {TRIAL_ORDERS}", trial_order)
         for key, value in (("timerest", timerest), ("timegest", timegest)):
             if int(value) != value or value < 1:
                 raise ConfigError(f"dataset.{key}", "a positive number of samples", value)
         self.root = Path(root)
         self.trim = float(trim)
-        self.trial_order = trial_order
         self.format = TrialFormat(int(timerest), int(timegest), None if n_samples is None else int(n_samples), extra_columns)
         if self.format.n_samples is not None and self.format.n_samples < self.format.min_samples:
             raise ConfigError("dataset.n_samples", f">= timerest + 4 * timegest = {self.format.min_samples}", n_samples)
@@ -437,17 +428,9 @@ class FlexEMGDataset:
         recordings = []
         for day, (session, files) in enumerate(self.trial_files(subject).items()):
             trials = [read_trial(path, session, kind, self.format) for kind, path in files]
-            recordings.append(self.day_recording(subject, day, self._ordered(trials)))
+            recordings.append(self.day_recording(subject, day, trials))
         _warn_if_dates_decrease(recordings)
         return recordings
-
-    def _ordered(self, trials: list[Trial]) -> list[Trial]:
-        if self.trial_order == "folder":
-            return trials  # already Train then Test, each by name
-        missing = [t.path for t in trials if t.created is None]
-        if missing:
-            raise DataFormatError(missing[0], "__header__", "a 'Created on' time (trial_order='time')", "none readable")
-        return sorted(trials, key=lambda t: t.created)
 
     def day_recording(self, subject: str, day: int, trials: list[Trial]) -> Recording:
         """One day from its trials in repetition order (trial ``r`` = repetition ``r``)."""
@@ -459,7 +442,7 @@ class FlexEMGDataset:
         labels = np.concatenate([trial_labels(n, t.sequence, self.format.timerest, self.format.timegest, self.trim) for n, t in zip(lengths, trials)])
         repetitions = np.repeat(np.arange(len(trials), dtype=np.int64), lengths)
         times = [t.created for t in trials if t.created is not None]
-        folders = sorted({str(t.path.parent) for t in trials})
+        folders = list(dict.fromkeys(str(t.path.parent) for t in trials))  # Train folder, then Test
         return Recording(
             subject=subject,
             day=day,
@@ -475,7 +458,7 @@ class FlexEMGDataset:
         )
 
     def __repr__(self) -> str:
-        return f"FlexEMGDataset(root={str(self.root)!r}, trim={self.trim}, trial_order={self.trial_order!r})"
+        return f"FlexEMGDataset(root={str(self.root)!r}, trim={self.trim})"
 
 
 def _warn_if_dates_decrease(recordings: list[Recording]) -> None:

@@ -25,6 +25,8 @@ def matrix_figure(matrix: AccuracyMatrix, day_labels: list[str], title: str):
     for i in range(t):
         for j in range(t):
             value = matrix.values[i, j]
+            if value != value:  # not evaluated
+                continue
             ax.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=8, color="white" if value < 0.6 else "black")
     ax.set_xticks(range(t), day_labels)
     ax.set_yticks(range(t), day_labels)

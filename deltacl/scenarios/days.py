@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import itertools
 import time
 from dataclasses import dataclass, field
@@ -60,9 +61,21 @@ class DaysScenario:
         settings: which of ``("batch", "incremental", "joint")`` to run, side by side.
         orders: ``"chronological"``, ``"reverse"``, ``"all"`` (every permutation), or an
             explicit list of day orders such as ``[[0, 1, 2], [2, 0, 1]]``.
+        evaluate: ``"matrix"`` tests every day after every experience (the full accuracy
+            matrix); ``"summary"`` tests only what per-day accuracy, ACC, BWT and FWT need
+            (``R[j, j]``, ``R[j-1, j]`` and the last row) — far fewer rows for ``orders=all``.
     """
 
-    def __init__(self, calibration_repetitions: int = 2, settings: Sequence[str] = SETTINGS, orders: str | Sequence[Sequence[int]] = "chronological") -> None:
+    def __init__(
+        self,
+        calibration_repetitions: int = 2,
+        settings: Sequence[str] = SETTINGS,
+        orders: str | Sequence[Sequence[int]] = "chronological",
+        evaluate: str = "matrix",
+    ) -> None:
+        if evaluate not in ("matrix", "summary"):
+            raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
+        self.evaluate = evaluate
         if int(calibration_repetitions) != calibration_repetitions or calibration_repetitions < 1:
             raise ConfigError("scenario.calibration_repetitions", "an integer >= 1", calibration_repetitions)
         bad = [s for s in settings if s not in SETTINGS]
@@ -89,18 +102,44 @@ class DaysScenario:
 
     def run_stream(self, experiences: list[Experience], setting: str, make_learner: Callable[[], Learner], order: str, meta: dict) -> StreamResult:
         """Train and test one setting along one order of experiences."""
+        by_day = {exp.day: exp for exp in experiences}
+        return self.run_orders(by_day, [tuple(exp.day for exp in experiences)], setting, make_learner, meta)[0]
+
+    def run_orders(
+        self, experiences: dict[int, Experience], orders: Sequence[tuple[int, ...]], setting: str, make_learner: Callable[[], Learner], meta: dict
+    ) -> list[StreamResult]:
+        """Run one setting along several orders, sharing the work of common prefixes.
+
+        Orders that share a prefix share the model after it: the prefixes form a tree, each
+        node is trained and tested once, and the learner is copied where the tree branches.
+        The rows equal those of running every order from scratch (tested).
+
+        Args:
+            experiences: day index -> experience, normalized for these orders (the ``frozen``
+                source depends on the first day, so all orders given share their first day when
+                it is used).
+            orders: day orders (tuples of day indices).
+        """
         if setting not in SETTINGS:
             raise ConfigError("scenario.settings", f"one of {SETTINGS}", setting)
-        learner = make_learner()
-        n = len(experiences)
         n_classes = int(meta["n_classes"])
-        values = np.zeros((n, n))
-        rows: list[dict] = []
+        children: dict[tuple[int, ...], list[int]] = {}
+        for order in orders:
+            for i in range(len(order)):
+                kids = children.setdefault(order[:i], [])
+                if order[i] not in kids:
+                    kids.append(order[i])
+            children.setdefault(tuple(order), [])
+        all_days = sorted(experiences)
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
-        cached: list[list[tuple[int, float, int]]] | None = None
-        rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
-        for step, exp in enumerate(experiences):
-            changed = step == 0 or setting != "batch"
+        evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
+        final: dict[tuple[int, ...], Learner] = {}
+        rule = ""
+
+        def visit(prefix: tuple[int, ...], learner: Learner) -> None:
+            nonlocal rule
+            step = len(prefix) - 1
+            exp = experiences[prefix[-1]]
             start = time.perf_counter()
             if step == 0:
                 learner.fit(exp.calibration.x, exp.calibration.y)
@@ -109,32 +148,64 @@ class DaysScenario:
                 learner.update(exp.calibration.x, exp.calibration.y)
                 timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":
-                seen = experiences[: step + 1]
-                learner.fit(torch.cat([e.calibration.x for e in seen]), torch.cat([e.calibration.y for e in seen]))
+                learner.fit(torch.cat([experiences[d].calibration.x for d in prefix]), torch.cat([experiences[d].calibration.y for d in prefix]))
                 timings["fit_s"] += time.perf_counter() - start
-            if changed or cached is None:
-                cached = [self._test(learner, ev, n_classes, timings) for ev in experiences]
-            for position, (ev, per_rep) in enumerate(zip(experiences, cached)):
+            rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+            kids = children[prefix]
+            wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
+            if setting == "batch" and step > 0:  # the day-1 model: reuse its scores
+                root = evaluations[prefix[:1]]
+                missing = [d for d in wanted if d not in root]
+                root.update({d: self._test(learner, experiences[d], n_classes, timings) for d in missing})
+                evaluations[prefix] = {d: root[d] for d in wanted}
+            else:
+                evaluations[prefix] = {d: self._test(learner, experiences[d], n_classes, timings) for d in wanted}
+            if not kids:
+                final[prefix] = learner
+            for index, day in enumerate(kids):
+                visit((*prefix, day), learner if index == len(kids) - 1 else copy.deepcopy(learner))
+
+        roots = children[()]
+        for index, day in enumerate(roots):
+            visit((day,), make_learner())
+        results = []
+        for order in orders:
+            order = tuple(order)
+            results.append(self._collect(order, evaluations, final[order], rule, setting, n_classes, meta, timings if not results else {}))
+        return results
+
+    def _collect(self, order, evaluations, learner, rule, setting, n_classes, meta, timings) -> StreamResult:
+        n = len(order)
+        values = np.full((n, n), np.nan)
+        rows: list[dict] = []
+        name = order_name(order)
+        position_of = {day: i for i, day in enumerate(order)}
+        for step in range(n):
+            node = evaluations[order[: step + 1]]
+            if self.evaluate == "summary" and step < n - 1:  # this order's cells only (the node may hold more)
+                node = {d: node[d] for d in order[step : step + 2]}
+            for day in sorted(node, key=position_of.__getitem__):
+                per_rep = node[day]
+                position = position_of[day]
                 values[step, position] = np.mean([acc for _, acc, _ in per_rep])
                 for rep, acc, count in per_rep:
                     rows.append(
                         {
                             **meta["row"],
-                            "order": order,
+                            "order": name,
                             "setting": setting,
                             "update_rule": rule,
                             "step": step,
-                            "trained_day": exp.day,
-                            "day": ev.day,
+                            "trained_day": order[step],
+                            "day": day,
                             "day_position": position,
                             "test_repetition": rep,
                             "accuracy": acc,
                             "n_windows": count,
-                            "norm_source": ev.norm_source,
+                            "norm_source": meta["norm_source"],
                         }
                     )
-        matrix = AccuracyMatrix.from_array(values, chance=1.0 / n_classes)
-        return StreamResult(rows, matrix, learner, timings)
+        return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / n_classes), learner, dict(timings))
 
     @staticmethod
     def _test(learner: Learner, exp: Experience, n_classes: int, timings: dict) -> list[tuple[int, float, int]]:

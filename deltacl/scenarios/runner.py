@@ -46,6 +46,29 @@ class StudyConfig:
     checkpoints: bool = True
 
 
+@dataclass(frozen=True)
+class OrderGroup:
+    """Day orders that share their first day: one unit of work and one part file."""
+
+    name: str
+    orders: tuple[tuple[int, ...], ...]
+
+
+def order_groups(orders: list[tuple[int, ...]]) -> list[OrderGroup]:
+    """Group orders by first day (a single order keeps its own name, e.g. ``0-1-2``).
+
+    Orders of one group share the normalization of their first day (``frozen``) and their
+    prefixes, which :meth:`DaysScenario.run_orders` computes once.
+    """
+    by_first: dict[int, list[tuple[int, ...]]] = {}
+    for order in orders:
+        by_first.setdefault(order[0], []).append(tuple(order))
+    return [
+        OrderGroup(order_name(group[0]) if len(group) == 1 else f"first{first}", tuple(group))
+        for first, group in by_first.items()
+    ]
+
+
 def check_days_consistent(recordings: list[Recording]) -> None:
     """All days of a subject must share fs, powerline, channel count and class names."""
     if not recordings:
@@ -85,15 +108,11 @@ def run_study(
         recordings = dataset.load_subject(subject)
         check_days_consistent(recordings)
         n_classes = recordings[0].n_classes
-        orders = scenario.orders_for(len(recordings))
-        pending = [
-            (order, setting)
-            for order in orders
-            for setting in scenario.settings
-            if not store.done(UnitKey(subject, order_name(order), setting, config.learner_name))
-        ]
-        bar.total = (bar.total or 0) + len(orders) * len(scenario.settings)
-        bar.update(len(orders) * len(scenario.settings) - len(pending))
+        groups = order_groups(scenario.orders_for(len(recordings)))
+        units = [(group, setting) for group in groups for setting in scenario.settings]
+        pending = [(g, s) for g, s in units if not store.done(UnitKey(subject, g.name, s, config.learner_name))]
+        bar.total = (bar.total or 0) + len(units)
+        bar.update(len(units) - len(pending))
         if not pending:
             continue
         days = [DaySplits.from_windows(chain.features(rec), scenario.calibration_repetitions, n_classes) for rec in recordings]
@@ -104,28 +123,25 @@ def run_study(
             "class_names": list(recordings[0].class_names),
         }
         del recordings
-        for order in orders:
-            settings = [s for o, s in pending if o == order]
-            if not settings:
-                continue
-            experiences = experiences_for_order(days, order, config.norm_source)
-            for setting in settings:
-                name = order_name(order)
-                bar.set_postfix_str(f"{subject} {setting} {name}")
-                meta = {
-                    "n_classes": n_classes,
-                    "row": {"subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed},
-                }
-                result = scenario.run_stream(experiences, setting, make_learner, name, meta)
-                store.write(UnitKey(subject, name, setting, config.learner_name), result.rows)
-                hparams = result.learner.hyperparameters()
-                for k, v in result.timings.items():
-                    timings[setting][k] += v
-                if config.checkpoints:
-                    save_checkpoint(ckpt_dir / f"{subject}__{name}__{setting}.pt", result.learner, experiences[-1], chain, config, signal_meta)
-                if logger is not None:
-                    logger.log_stream(config.learner_name, setting, subject, name, result.matrix, list(order))
-                bar.update(1)
+        meta = {
+            "n_classes": n_classes,
+            "norm_source": config.norm_source,
+            "row": {"subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed},
+        }
+        for group, setting in pending:
+            bar.set_postfix_str(f"{subject} {setting} {group.name}")
+            experiences = {exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}
+            results = scenario.run_orders(experiences, group.orders, setting, make_learner, meta)
+            store.write(UnitKey(subject, group.name, setting, config.learner_name), [row for r in results for row in r.rows])
+            first, order = results[0], group.orders[0]
+            hparams = first.learner.hyperparameters()
+            for k, v in first.timings.items():
+                timings[setting][k] += v
+            if config.checkpoints:  # one per group: the first order's final model
+                save_checkpoint(ckpt_dir / f"{subject}__{order_name(order)}__{setting}.pt", first.learner, experiences[order[-1]], chain, config, signal_meta)
+            if logger is not None:
+                logger.log_stream(config.learner_name, setting, subject, order_name(order), first.matrix, list(order))
+            bar.update(1)
     bar.close()
     store.consolidate()
     summary = summarize(store.rows(), config, chain, scenario, hparams, timings, time.perf_counter() - started)
@@ -169,7 +185,7 @@ def matrices_from_rows(rows: list[dict]) -> dict[tuple[str, str, str, str], Accu
     out = {}
     for key, grid in cells.items():
         t = 1 + max(i for i, _ in grid)
-        values = np.zeros((t, t))
+        values = np.full((t, t), np.nan)  # cells a "summary" evaluation did not test
         for (i, j), accs in grid.items():
             values[i, j] = float(np.mean(accs))
         out[key] = AccuracyMatrix.from_array(values, chance=1.0 / n_classes[key])

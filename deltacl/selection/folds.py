@@ -22,7 +22,7 @@ Example:
     >>> folds = segment_block_folds(labels, reps, n_folds=3, gap=1)
     >>> train, val = folds[1]
     >>> val[:2].tolist(), train[:4].tolist()
-    [[2, 3], [0, 5, 6, 11]]
+    ([2, 3], [0, 5, 6, 11])
 """
 
 from __future__ import annotations

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -147,3 +148,26 @@ def test_days_with_different_sampling_rates_are_refused(tmp_path):
     ds.days[2] = make_recording(n_classes=N_CLASSES, n_repetitions=N_REPS, rep_samples=1200, fs=2000.0, day=2)
     with pytest.raises(DataFormatError, match="'fs'"):
         run_study(ds, CHAIN, lambda: RLSC(), DaysScenario(), tmp_path, StudyConfig(learner_name="rlsc", progress=False))
+
+
+@pytest.mark.parametrize("setting", ["batch", "incremental", "joint"])
+@pytest.mark.parametrize("evaluate", ["matrix", "summary"])
+def test_prefix_tree_equals_running_every_order_from_scratch(setting, evaluate):
+    # forgetting < 1 makes the incremental model depend on the order, not only on the set of days
+    make = lambda: RLSC(lam=0.1, forgetting=0.7)  # noqa: E731
+    days = [DaySplits.from_windows(CHAIN.features(r), 2, N_CLASSES) for r in MemoryDataset(n_days=4).days]
+    orders = [o for o in DaysScenario(orders="all").orders_for(4) if o[0] == 1]
+    by_day = {e.day: e for e in experiences_for_order(days, orders[0], "frozen")}
+    scenario = DaysScenario(evaluate=evaluate)
+    meta = {"n_classes": N_CLASSES, "norm_source": "frozen", "row": {"subject": "S1"}}
+    shared = scenario.run_orders(by_day, orders, setting, make, meta)
+    for order, result in zip(orders, shared):
+        alone = scenario.run_orders(by_day, [order], setting, make, meta)[0]
+        assert result.rows == alone.rows
+        assert torch.equal(result.learner.weights, alone.learner.weights)
+        assert np.allclose(result.matrix.values, alone.matrix.values, equal_nan=True)
+    if evaluate == "summary":
+        m = shared[0].matrix
+        assert np.isnan(m.values).any() and np.isfinite([m.average_accuracy, m.backward_transfer, m.forward_transfer]).all()
+    if setting == "incremental":  # the order matters here, so the tree really branched
+        assert not torch.equal(shared[0].learner.weights, shared[1].learner.weights)

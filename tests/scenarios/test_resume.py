@@ -12,7 +12,7 @@ import pytest
 
 ARGS = [
     "+scenario=days",
-    "scenario.orders=all",  # 3 days -> 6 orders x 3 settings = 18 units
+    "scenario.orders=all",  # 3 days -> 6 orders in 3 groups (first day) x 3 settings = 9 units
     "dataset.fs=1000.0",
     "dataset.repetition_s=0.5",
     "dataset.n_repetitions=4",
@@ -37,11 +37,11 @@ def test_sigkill_then_rerun_gives_exactly_the_uninterrupted_rows(tmp_path):
     cache = tmp_path / "cache"
     run(tmp_path / "reference", cache)
     reference = (tmp_path / "reference" / "results.csv").read_text().splitlines()
-    assert len(reference) == 1 + 18 * 3 * 3 * 2  # header + units x steps x days x test repetitions
+    assert len(reference) == 1 + 18 * 3 * 3 * 2  # header + streams x steps x days x test repetitions
 
     killed_dir = tmp_path / "killed"
     kills = 0
-    for target in (3, 9):  # kill twice, at different points
+    for target in (2, 5):  # kill twice, at different points (9 parts in all)
         proc = run(killed_dir, cache, wait=False)
         deadline = time.time() + 300
         while time.time() < deadline and len(list((killed_dir / "parts").glob("*.csv"))) < target:

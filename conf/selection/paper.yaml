@@ -1,0 +1,36 @@
+# Model selection exactly as the paper (SPEC §5): 10-fold CV on day 1's calibration split,
+# score = mean - 2 std of the fold balanced accuracies, ties to the simplest model
+# (deltacl.selection.search.simplicity_key). Grids use the generators of
+# deltacl.selection.grids: range [start, stop) | linspace/intspace [lo, hi, n] |
+# logspace [exp_lo, exp_hi, n] | geomspace [lo, hi, n].
+_target_: deltacl.selection.ModelSelection
+_convert_: all
+name: paper
+description: SPEC §5 grids, 10 folds (contiguous blocks per class x repetition, gap 3 windows)
+folds: 10
+gap: 3              # window / hop - 1 = 200 ms / 50 ms - 1: no training window overlaps a validation window
+penalty: 2.0        # score = mean - 2 std over the folds
+std_ddof: 0
+tie_tol: 1.0e-12
+fast_path: true     # RLSC / RF-RLSC: all lambdas of a fold from one eigendecomposition
+grids:
+  knn:
+    k: {range: [1, 50]}                        # 1..49
+  mlp:                                         # 9 combinations; ties: fewer layers, then fewer units
+    hidden_layers: [1, 2, 3]
+    hidden_units: [25, 50, 100]
+  random_forest:
+    n_trees: {intspace: [1, 120, 50]}          # 50 values between 1 and 120
+  rlsc:
+    lam: {logspace: [-4, 3, 50]}               # 50 values in [1e-4, 1e3]
+  rf_rlsc:                                     # M fixed after the accuracy-vs-M study (m_study)
+    n_features: [500]
+    lam: {logspace: [-4, 3, 50]}               # 50 x 50 = 2500 points
+    gamma: {geomspace: [5.0e-4, 50.0, 50]}
+  rf_svm:
+    n_features: [500]
+    C: {logspace: [-3, 4, 50]}                 # 50 x 50 = 2500 points
+    gamma: {geomspace: [5.0e-4, 50.0, 50]}
+  lda: {}                                      # no hyperparameters
+m_study:                                       # RF-RLSC CV score vs M; exact Gaussian kernel as upper bound
+  n_features: [10, 20, 50, 100, 200, 500, 1000]

@@ -1,0 +1,422 @@
+"""A lab's own recordings: one folder per subject, one file per day, HDF5 or NPZ.
+
+The format is simple enough to write from MATLAB or Python without deltacl::
+
+    <root>/<subject>/<day>.h5      (or .hdf5, or .npz)
+    e.g. study/S01/day1.h5, study/S01/day2.npz, study/S02/2024-03-01.h5 ...
+
+Fields of one day file (``n`` samples, ``ch`` channels):
+
+=============== ========= =====================================================================
+name            required  content
+=============== ========= =====================================================================
+``emg``         yes       ``(n, ch)`` numeric, finite: raw EMG, any unit (stored as float32)
+``labels``      yes       ``(n,)`` integer class index ``0..c-1``; ``-1`` = unlabeled (kept for
+                          filtering, yields no window, e.g. transitions)
+``repetitions`` yes       ``(n,)`` integer, 0-based repetition index of the sample's gesture:
+                          the k-th hold of that class on that day. Per class the indices must
+                          be ``0..R-1`` without gaps and each (class, repetition) one
+                          contiguous block; on unlabeled samples any value >= -1 is accepted
+``fs``          yes       sampling rate in Hz (> 0)
+``powerline``   yes       mains frequency in Hz (50 or 60), below fs / 2
+``class_names`` no        ``c`` strings, one per class; default ``c0, c1, ...``
+``date``        no        ISO date or date-time string, e.g. ``"2024-03-01"``
+``run_starts``  no        integer first sample of each continuous acquisition, starting with 0
+                          (filters restart at each; windows never cross one); default ``[0]``
+=============== ========= =====================================================================
+
+* **HDF5**: arrays as datasets; ``fs``, ``powerline``, ``date`` as file attributes (a scalar
+  dataset is accepted too); ``class_names`` as an attribute or a dataset of strings.
+* **NPZ** (``np.savez``): arrays as arrays, scalars as 0-d arrays; ``class_names`` as a
+  string array (not ``dtype=object``: files are read with ``allow_pickle=False``).
+* Other fields are ignored. Files and folders whose name starts with ``.`` are ignored, as
+  are sub-folders of a subject folder; any other file whose extension is not ``.h5``,
+  ``.hdf5`` or ``.npz`` is an error.
+* **Day order**: by ``date`` when every day file of the subject has one (ties by name),
+  else by file name in natural order (``day2`` before ``day10``). Days are numbered 0.. in
+  that order. Every day of a subject must share ``fs``, ``powerline``, the channel count and
+  ``class_names``; every class should appear on every day with more repetitions than the
+  scenario's calibration repetitions (the scenario checks that).
+
+Every violation raises :class:`~deltacl.errors.DataFormatError` naming the file and field.
+
+Example:
+    >>> import tempfile, numpy as np
+    >>> root = Path(tempfile.mkdtemp()); (root / "S01").mkdir()
+    >>> labels = np.repeat([0, 1, 0, 1], 50); reps = np.repeat([0, 0, 1, 1], 50)
+    >>> for day in ("day1", "day2"):
+    ...     np.savez(root / "S01" / f"{day}.npz", emg=np.random.randn(200, 8), labels=labels,
+    ...              repetitions=reps, fs=1000.0, powerline=50.0, class_names=np.array(["rest", "fist"]))
+    >>> ds = FolderDataset(root)
+    >>> ds.subjects(), ds.fs, ds.n_channels, ds.class_names
+    (['S01'], 1000.0, 8, ('rest', 'fist'))
+    >>> [(r.day, Path(r.source).name, r.repetitions_of(1)) for r in ds.load_subject("S01")]
+    [(0, 'day1.npz', [0, 1]), (1, 'day2.npz', [0, 1])]
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from deltacl.data.recording import UNLABELED, Recording
+from deltacl.errors import DataFormatError
+
+SUFFIXES = (".h5", ".hdf5", ".npz")
+REQUIRED = ("emg", "labels", "repetitions", "fs", "powerline")
+OPTIONAL = ("class_names", "date", "run_starts")
+
+
+@dataclass(frozen=True)
+class DayFile:
+    """The checked contents of one day file.
+
+    Attributes:
+        path: the file.
+        emg: ``(n, ch)`` float32; labels, repetitions: ``(n,)`` int64.
+        fs, powerline: Hz. class_names: one per class. date: ISO string or ``None``.
+        run_starts: first sample of each run.
+    """
+
+    path: Path
+    emg: np.ndarray
+    labels: np.ndarray
+    repetitions: np.ndarray
+    fs: float
+    powerline: float
+    class_names: tuple[str, ...]
+    date: str | None
+    run_starts: tuple[int, ...]
+
+    @property
+    def n_channels(self) -> int:
+        return int(self.emg.shape[1])
+
+    def recording(self, subject: str, day: int) -> Recording:
+        """The :class:`Recording` of this file as day ``day`` of ``subject``."""
+        return Recording(
+            subject=subject,
+            day=day,
+            emg=torch.from_numpy(self.emg),
+            labels=torch.from_numpy(self.labels),
+            repetitions=torch.from_numpy(self.repetitions),
+            fs=self.fs,
+            powerline=self.powerline,
+            class_names=self.class_names,
+            source=str(self.path),
+            date=self.date,
+            run_starts=self.run_starts,
+        )
+
+
+# --------------------------------------------------------------------------- raw field access
+
+
+def _read_h5(path: Path) -> dict[str, Any]:
+    """Every dataset (by name) and file attribute of an HDF5 file; datasets win over attributes."""
+    import h5py
+
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as exc:
+        raise DataFormatError(path, "file", "a readable HDF5 file", f"unreadable ({exc})") from None
+    fields: dict[str, Any] = {}
+    with handle as f:
+        for key, value in f.attrs.items():
+            fields[key] = value
+        for key, node in f.items():
+            if not isinstance(node, h5py.Dataset):
+                continue
+            try:
+                fields[key] = node[()]
+            except (OSError, TypeError, ValueError) as exc:
+                raise DataFormatError(path, key, "a readable dataset", f"unreadable ({exc})") from None
+    return fields
+
+
+def _read_npz(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            names = list(archive.files)
+            fields = {}
+            for key in names:
+                try:
+                    fields[key] = archive[key]
+                except ValueError as exc:  # object arrays need pickle
+                    raise DataFormatError(path, key, "a plain numeric or string array (no dtype=object; files are read without pickle)", f"unreadable ({exc})") from None
+    except DataFormatError:
+        raise
+    except Exception as exc:  # zipfile.BadZipFile, OSError, ValueError, EOFError ...
+        raise DataFormatError(path, "file", "a readable .npz archive (numpy.savez)", f"unreadable ({type(exc).__name__}: {exc})") from None
+    return fields
+
+
+_READERS: dict[str, Callable[[Path], dict[str, Any]]] = {".h5": _read_h5, ".hdf5": _read_h5, ".npz": _read_npz}
+
+
+def _decode(value: Any) -> Any:
+    return value.decode("utf-8") if isinstance(value, bytes) else value
+
+
+def _integers(path: Path, name: str, value: Any, n: int | None) -> np.ndarray:
+    """``value`` as a 1-D int64 array of length ``n`` (``None`` = any); integral floats accepted (MATLAB doubles)."""
+    array = np.asarray(value)
+    if array.ndim == 2 and 1 in array.shape:  # MATLAB column or row vector
+        array = array.reshape(-1)
+    if array.ndim != 1 or (n is not None and array.shape[0] != n):
+        want = f"a ({n},) vector, one value per EMG sample (emg has {n} rows)" if n is not None else "a 1-D vector"
+        raise DataFormatError(path, name, want, f"shape {array.shape}")
+    if array.dtype == bool or not np.issubdtype(array.dtype, np.number) or np.iscomplexobj(array):
+        raise DataFormatError(path, name, "integer values", array.dtype)
+    if np.issubdtype(array.dtype, np.floating):
+        bad = ~np.isfinite(array) | (array != np.round(array))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise DataFormatError(path, name, "integer values", f"{array[i]!r} at index {i}")
+    return array.astype(np.int64)
+
+
+def _number(path: Path, name: str, value: Any) -> float:
+    array = np.asarray(_decode(value))
+    if array.size != 1 or array.dtype == bool or not np.issubdtype(array.dtype, np.number) or np.iscomplexobj(array):
+        raise DataFormatError(path, name, "a single real number (Hz)", repr(array.tolist()))
+    number = float(array.reshape(()))
+    if not np.isfinite(number) or number <= 0:
+        raise DataFormatError(path, name, "a finite number > 0 (Hz)", number)
+    return number
+
+
+def _strings(path: Path, name: str, value: Any) -> tuple[str, ...]:
+    array = np.atleast_1d(np.asarray(value, dtype=object))
+    items = [_decode(v) for v in array.reshape(-1).tolist()] if array.ndim <= 1 else None
+    if items is None or not items or not all(isinstance(v, str) for v in items):
+        raise DataFormatError(path, name, "a list of strings, one per class", repr(np.asarray(value).tolist()))
+    items = [v.strip() for v in items]
+    if len(set(items)) != len(items):
+        raise DataFormatError(path, name, "distinct class names", items)
+    return tuple(items)
+
+
+def _date(path: Path, value: Any) -> str:
+    array = np.asarray(_decode(value))
+    text = _decode(array.reshape(()).item()) if array.size == 1 else None
+    if not isinstance(text, str):
+        raise DataFormatError(path, "date", "an ISO date string, e.g. '2024-03-01'", repr(array.tolist()))
+    try:
+        datetime.fromisoformat(text.strip())
+    except ValueError:
+        raise DataFormatError(path, "date", "an ISO date string, e.g. '2024-03-01' or '2024-03-01T14:30'", repr(text)) from None
+    return text.strip()
+
+
+def _date_key(date: str) -> datetime:
+    moment = datetime.fromisoformat(date)
+    return moment.astimezone(timezone.utc).replace(tzinfo=None) if moment.tzinfo else moment
+
+
+# --------------------------------------------------------------------------- one file
+
+
+def read_day_file(path: str | os.PathLike) -> DayFile:
+    """Read and check one day file (see the module docstring for the format)."""
+    path = Path(path)
+    reader = _READERS.get(path.suffix.lower())
+    if reader is None:
+        raise DataFormatError(path, "extension", f"one of {SUFFIXES}", path.suffix or "none")
+    if not path.is_file():
+        raise DataFormatError(path, "file", "an existing day file", "no such file")
+    fields = reader(path)
+    missing = [name for name in REQUIRED if name not in fields]
+    if missing:
+        raise DataFormatError(path, missing[0], f"the required fields {list(REQUIRED)}", f"missing (fields present: {sorted(fields)})")
+    emg = _emg(path, fields["emg"])
+    n = emg.shape[0]
+    if np.asarray(fields["labels"]).shape == (emg.shape[1],) and emg.shape[1] != n:
+        raise DataFormatError(path, "emg", f"a (samples, channels) matrix matching labels ({emg.shape[1]} samples): it looks transposed", emg.shape)
+    labels = _integers(path, "labels", fields["labels"], n)
+    repetitions = _integers(path, "repetitions", fields["repetitions"], n)
+    _check_label_values(path, labels, repetitions)
+    repetitions = np.where(labels == UNLABELED, np.maximum(repetitions, 0), repetitions)
+    fs = _number(path, "fs", fields["fs"])
+    powerline = _number(path, "powerline", fields["powerline"])
+    n_classes = int(labels.max()) + 1
+    names = _strings(path, "class_names", fields["class_names"]) if "class_names" in fields else tuple(f"c{i}" for i in range(n_classes))
+    if n_classes > len(names):
+        raise DataFormatError(path, "labels", f"class indices in [0, {len(names) - 1}] (one per class_names entry) or -1", f"label {n_classes - 1}")
+    _check_repetitions_complete(path, labels, repetitions)
+    date = _date(path, fields["date"]) if "date" in fields else None
+    starts = tuple(int(s) for s in _integers(path, "run_starts", fields["run_starts"], None)) if "run_starts" in fields else (0,)
+    return DayFile(path, emg, labels, repetitions, fs, powerline, names, date, starts)
+
+
+def _emg(path: Path, value: Any) -> np.ndarray:
+    emg = np.asarray(value)
+    if emg.ndim != 2 or emg.shape[0] == 0 or emg.shape[1] == 0:
+        raise DataFormatError(path, "emg", "a non-empty (samples, channels) matrix", f"shape {emg.shape}")
+    if emg.dtype == bool or not np.issubdtype(emg.dtype, np.number) or np.iscomplexobj(emg):
+        raise DataFormatError(path, "emg", "real numeric values", emg.dtype)
+    emg = np.ascontiguousarray(emg, dtype=np.float32)
+    finite = np.isfinite(emg)
+    if not finite.all():
+        row, col = np.argwhere(~finite)[0]
+        raise DataFormatError(path, "emg", "finite values (no NaN/Inf)", f"{emg[row, col]} at (sample, channel) = ({row}, {col})")
+    return emg
+
+
+def _check_label_values(path: Path, labels: np.ndarray, repetitions: np.ndarray) -> None:
+    if int(labels.min()) < UNLABELED:
+        i = int(np.argmin(labels))
+        raise DataFormatError(path, "labels", f"class indices >= 0, or {UNLABELED} = unlabeled", f"{labels[i]} at sample {i}")
+    if int(labels.max()) < 0:
+        raise DataFormatError(path, "labels", "at least one labeled sample", "all samples unlabeled")
+    bad = ((labels != UNLABELED) & (repetitions < 0)) | (repetitions < -1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataFormatError(path, "repetitions", "indices >= 0 on labeled samples (-1 only on unlabeled ones)", f"{repetitions[i]} at sample {i}")
+
+
+def _check_repetitions_complete(path: Path, labels: np.ndarray, repetitions: np.ndarray) -> None:
+    """Per class, repetition indices must be exactly 0..R-1: a skipped index is a repetition with no samples."""
+    labeled = labels != UNLABELED
+    pairs = np.unique(np.stack([labels[labeled], repetitions[labeled]], axis=1), axis=0)
+    for label in np.unique(pairs[:, 0]):
+        reps = pairs[pairs[:, 0] == label, 1]
+        missing = sorted(set(range(int(reps.max()) + 1)) - set(reps.tolist()))
+        if missing:
+            raise DataFormatError(
+                path, "repetitions",
+                f"0-based repetition indices 0..{int(reps.max())} for class {int(label)}, each with samples",
+                f"repetition {missing[0]} of class {int(label)} has no samples",
+            )
+
+
+# --------------------------------------------------------------------------- the dataset
+
+
+def _natural_key(name: str) -> list[Any]:
+    """``"day10" -> ["day", 10, ""]``, so ``day2`` sorts before ``day10``."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
+
+
+def _check_consistent(days: list[DayFile], fs: float | None, powerline: float | None) -> None:
+    """Same fs, mains, channel count and class names on every day (and as configured)."""
+    first = days[0]
+    for day in days:
+        for name, configured, got in (("fs", fs, day.fs), ("powerline", powerline, day.powerline)):
+            if configured is not None and got != configured:
+                raise DataFormatError(day.path, name, f"{configured} Hz as configured (dataset.{name})", got)
+    for day in days[1:]:
+        for name, a, b in (
+            ("fs", first.fs, day.fs),
+            ("powerline", first.powerline, day.powerline),
+            ("emg", first.n_channels, day.n_channels),
+            ("class_names", first.class_names, day.class_names),
+        ):
+            if a != b:
+                what = "channel count" if name == "emg" else name
+                raise DataFormatError(day.path, name, f"the same {what} as {first.path} ({a}) on every day of the subject", b)
+
+
+class FolderDataset:
+    """Reads ``<root>/<subject>/<day>.{h5,hdf5,npz}`` (format in the module docstring).
+
+    Args:
+        root: the study folder (one sub-folder per subject). A relative path resolves
+            against the current working directory.
+        subjects: subject folder names to use; ``None`` = every sub-folder (not starting with ``.``).
+        fs, powerline: expected values in Hz; ``None`` = read from the files. When given,
+            every file must agree (and the app can check the filters before loading).
+
+    Attributes:
+        fs, powerline, class_names, n_channels: those of the first day of the first subject
+            (or the configured ``fs`` / ``powerline``); read on first access.
+    """
+
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        subjects: Sequence[str] | None = None,
+        fs: float | None = None,
+        powerline: float | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self._subjects = None if subjects is None else [str(s) for s in subjects]
+        self._fs = None if fs is None else float(fs)
+        self._powerline = None if powerline is None else float(powerline)
+        self._probe: DayFile | None = None
+
+    def subjects(self) -> list[str]:
+        """Subject folder names, sorted naturally."""
+        if not self.root.is_dir():
+            raise DataFormatError(self.root, "root", f"a folder of subject folders (relative paths resolve against the working directory: {self.root.resolve()})", "no such folder")
+        found = sorted((p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")), key=_natural_key)
+        if self._subjects is None:
+            if not found:
+                raise DataFormatError(self.root, "root", "one sub-folder per subject holding <day>.h5 / <day>.npz files", "no sub-folders")
+            return found
+        missing = [s for s in self._subjects if s not in found]
+        if missing:
+            raise DataFormatError(self.root, "subjects", f"subjects among {found}", missing)
+        return list(self._subjects)
+
+    def day_files(self, subject: str) -> list[Path]:
+        """Day files of a subject in file-name (natural) order; refuses unknown extensions."""
+        folder = self.root / subject
+        if not folder.is_dir():
+            raise DataFormatError(folder, "subject", "an existing subject folder", "no such folder")
+        files = []
+        for path in folder.iterdir():
+            if path.name.startswith(".") or path.is_dir():
+                continue
+            if path.suffix.lower() not in SUFFIXES:
+                raise DataFormatError(path, "extension", f"one of {SUFFIXES} (or a name starting with '.', which is ignored)", path.suffix or "none")
+            files.append(path)
+        if not files:
+            raise DataFormatError(folder, "days", f"at least one day file ({', '.join(SUFFIXES)})", "none")
+        return sorted(files, key=lambda p: _natural_key(p.name))
+
+    def read_days(self, subject: str) -> list[DayFile]:
+        """Every day file of a subject, checked, in day order."""
+        days = [read_day_file(path) for path in self.day_files(subject)]
+        if all(d.date is not None for d in days):
+            days.sort(key=lambda d: _date_key(d.date))  # stable: equal dates keep name order
+        _check_consistent(days, self._fs, self._powerline)
+        return days
+
+    def load_subject(self, subject: str) -> list[Recording]:
+        """All days of one subject, in day order."""
+        return [d.recording(subject, day) for day, d in enumerate(self.read_days(subject))]
+
+    def _first_day(self) -> DayFile:
+        if self._probe is None:
+            self._probe = read_day_file(self.day_files(self.subjects()[0])[0])
+        return self._probe
+
+    @property
+    def fs(self) -> float:
+        return self._fs if self._fs is not None else self._first_day().fs
+
+    @property
+    def powerline(self) -> float:
+        return self._powerline if self._powerline is not None else self._first_day().powerline
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return self._first_day().class_names
+
+    @property
+    def n_channels(self) -> int:
+        return self._first_day().n_channels
+
+    def __repr__(self) -> str:
+        return f"FolderDataset(root={str(self.root)!r}, fs={self._fs}, powerline={self._powerline})"
+
+
+__all__ = ["DayFile", "FolderDataset", "OPTIONAL", "REQUIRED", "SUFFIXES", "read_day_file"]

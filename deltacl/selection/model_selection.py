@@ -1,0 +1,200 @@
+"""The ``selection=`` config group: one object that knows the folds, the scoring and the grids.
+
+``conf/selection/paper.yaml`` (SPEC §5 exactly) and ``conf/selection/fast.yaml`` (small grids
+for quick runs) instantiate :class:`ModelSelection`; ``conf/selection/none.yaml`` has no
+target (``name: none``: the learner config's values are used as written).
+
+Example:
+    >>> sel = ModelSelection(name="demo", folds=4, gap=1, grids={"rlsc": {"lam": {"logspace": [-2, 1, 4]}}})
+    >>> y = torch.arange(3).repeat_interleave(16); reps = torch.arange(2).repeat_interleave(8).repeat(3)
+    >>> x = torch.rand(48, 4, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
+    >>> res = sel.select("rlsc", {"lam": 1.0, "forgetting": 1.0}, x, y, reps)
+    >>> res.method, len(res.rows), sorted(res.params)
+    ('fast', 4, ['forgetting', 'lam'])
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from deltacl.errors import ConfigError
+from deltacl.selection.folds import Fold, segment_block_folds
+from deltacl.selection.grids import expand_grid, grid_size
+from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path
+from deltacl.selection.search import PENALTY, TIE_TOL, SearchResult, learner_class, grid_search, no_search
+
+
+def _plain(value: Any) -> Any:
+    """OmegaConf containers as plain dicts and lists (Hydra passes them unless ``_convert_: all``)."""
+    try:
+        from omegaconf import DictConfig, ListConfig, OmegaConf
+
+        if isinstance(value, (DictConfig, ListConfig)):
+            return OmegaConf.to_container(value, resolve=True)
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    return value
+
+
+def base_params_from_config(learner_cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """A learner config (e.g. ``cfg.learner``) as constructor arguments: Hydra's ``_..._`` keys dropped."""
+    params = _plain(learner_cfg)
+    return {k: v for k, v in dict(params).items() if not (k.startswith("_") and k.endswith("_"))}
+
+
+class ModelSelection:
+    """Folds, scoring and per-learner grids (SPEC §5).
+
+    Args:
+        name: the config's name (recorded with every result).
+        folds: ``K`` of K-fold CV on day 1's calibration split (10 in the paper).
+        gap: windows left out on each side of a validation block (``window / hop - 1``; see
+            :mod:`~deltacl.selection.folds`).
+        penalty: score = mean - ``penalty`` * std over the folds (2 in the paper).
+        std_ddof: delta degrees of freedom of that std (0: population std).
+        tie_tol: scores within this of the best are tied (then the simplest wins, see
+            :func:`~deltacl.selection.search.simplicity_key`).
+        fast_path: use :mod:`~deltacl.selection.rlsc_fast` for ``rlsc`` / ``rf_rlsc``.
+        grids: ``{learner name: {parameter: values or generator}}`` (see
+            :mod:`~deltacl.selection.grids`). A learner missing here is searched over its
+            class's ``hyperparameter_grid()``; ``{}`` means no search.
+        m_study: ``{"n_features": [...]}`` of the RF-RLSC accuracy-vs-M study, optionally with
+            fixed ``lam`` / ``gamma`` (default: the values passed to :meth:`m_study`).
+        description: free text.
+    """
+
+    def __init__(
+        self,
+        name: str = "paper",
+        folds: int = 10,
+        gap: int = 3,
+        penalty: float = PENALTY,
+        std_ddof: int = 0,
+        tie_tol: float = TIE_TOL,
+        fast_path: bool = True,
+        grids: Mapping[str, Mapping[str, Any]] | None = None,
+        m_study: Mapping[str, Any] | None = None,
+        description: str = "",
+    ) -> None:
+        if int(folds) != folds or folds < 2:
+            raise ConfigError("selection.folds", "an integer >= 2", folds)
+        if int(gap) != gap or gap < 0:
+            raise ConfigError("selection.gap", "an integer >= 0", gap)
+        if not penalty >= 0:
+            raise ConfigError("selection.penalty", "a number >= 0", penalty)
+        if int(std_ddof) != std_ddof or std_ddof not in (0, 1):
+            raise ConfigError("selection.std_ddof", "0 or 1", std_ddof)
+        if not tie_tol >= 0:
+            raise ConfigError("selection.tie_tol", "a number >= 0", tie_tol)
+        self.name = str(name)
+        self.folds = int(folds)
+        self.gap = int(gap)
+        self.penalty = float(penalty)
+        self.std_ddof = int(std_ddof)
+        self.tie_tol = float(tie_tol)
+        self.fast_path = bool(fast_path)
+        self.description = str(description or "")
+        grids = _plain(grids) or {}
+        if not isinstance(grids, Mapping):
+            raise ConfigError("selection.grids", "a mapping {learner: {parameter: values}}", grids)
+        self.grids: dict[str, dict[str, list[Any]]] = {str(k): expand_grid(v, f"selection.grids.{k}") for k, v in grids.items()}
+        study = dict(_plain(m_study) or {})
+        unknown = set(study) - {"n_features", "lam", "gamma"}
+        if unknown:
+            raise ConfigError("selection.m_study", "keys among n_features, lam, gamma", sorted(unknown))
+        self.m_study_config = study
+        self.m_study_n_features: list[int] = [int(m) for m in expand_grid({"n_features": study["n_features"]}, "selection.m_study")["n_features"]] if "n_features" in study else []
+
+    def __repr__(self) -> str:
+        sizes = {k: grid_size(g) for k, g in self.grids.items()}
+        return f"ModelSelection(name={self.name!r}, folds={self.folds}, gap={self.gap}, penalty={self.penalty}, grid sizes={sizes})"
+
+    def describe(self) -> dict[str, Any]:
+        """What a result row should record about the selection."""
+        return {"selection": self.name, "folds": self.folds, "gap": self.gap, "penalty": self.penalty, "std_ddof": self.std_ddof, "tie_tol": self.tie_tol}
+
+    # -- pieces -----------------------------------------------------------------------
+    def grid_for(self, learner_name: str) -> dict[str, list[Any]]:
+        """The expanded grid of a learner: from the config, else its class's ``hyperparameter_grid()``."""
+        if learner_name in self.grids:
+            return self.grids[learner_name]
+        cls = learner_class(learner_name)
+        return expand_grid(cls.hyperparameter_grid(), f"{learner_name}.hyperparameter_grid()") if cls is not None else {}
+
+    def make_folds(self, y: torch.Tensor, repetitions: torch.Tensor) -> list[Fold]:
+        """The configured folds of a calibration split (see :mod:`~deltacl.selection.folds`)."""
+        return segment_block_folds(y, repetitions, self.folds, self.gap)
+
+    # -- the entry points ---------------------------------------------------------------
+    def select(self, learner_name: str, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> SearchResult:
+        """Choose the hyperparameters of ``learner_name`` on one calibration split.
+
+        Args:
+            learner_name: registry name (``"rlsc"``, ``"rf_rlsc"``, ``"knn"``, ...).
+            base_params: the learner's constructor arguments (grid values override them; a
+                Hydra config is accepted, ``_target_`` dropped).
+            x: ``(n, d)`` normalized features, y: ``(n,)`` labels, repetitions: ``(n,)``, in
+                recording order (each (class, repetition) segment contiguous).
+
+        Returns:
+            a :class:`SearchResult`; ``result.params`` builds the chosen learner. A learner
+            with an empty grid returns ``base_params`` unsearched (``method == "none"``).
+        """
+        base = base_params_from_config(base_params)
+        grid = self.grid_for(learner_name)
+        if not grid:
+            return no_search(learner_name, base)
+        cls = learner_class(learner_name)
+        if cls is None:
+            from deltacl.learners import registry
+
+            raise ConfigError("learner", f"a registered learner to select, one of {sorted(registry())}", learner_name)
+        self._check_grid_keys(learner_name, cls, grid)
+        x, y, repetitions = _check_data(x, y, repetitions)
+        folds = self.make_folds(y, repetitions)
+        options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol}
+        if self.fast_path and supports_fast_path(learner_name, grid):
+            result = rlsc_grid_search(learner_name, base, grid, x, y, folds, **options)
+        else:
+            result = grid_search(cls, base, grid, x, y, folds, learner_name=learner_name, **options)
+        result.extra.update(self.describe())
+        return result
+
+    def m_study(self, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor, lam: float | None = None, gamma: float | None = None) -> FeatureCountStudy:
+        """RF-RLSC CV score vs M (``m_study.n_features``) with the exact-kernel upper bound.
+
+        ``lam`` / ``gamma``: the config's ``m_study`` values, else these arguments, else
+        ``base_params``' (e.g. pass the values a first :meth:`select` chose).
+        """
+        if not self.m_study_n_features:
+            raise ConfigError("selection.m_study.n_features", "a list of M values for the accuracy-vs-M study")
+        base = base_params_from_config(base_params)
+        lam = self.m_study_config.get("lam", lam if lam is not None else base.get("lam"))
+        gamma = self.m_study_config.get("gamma", gamma if gamma is not None else base.get("gamma"))
+        if lam is None or gamma is None:
+            raise ConfigError("selection.m_study", "lam and gamma (in the config, the arguments or base_params)", {"lam": lam, "gamma": gamma})
+        x, y, repetitions = _check_data(x, y, repetitions)
+        return feature_count_study(x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
+
+    @staticmethod
+    def _check_grid_keys(learner_name: str, cls: type, grid: Mapping[str, Any]) -> None:
+        signature = inspect.signature(cls.__init__)
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values()):
+            return
+        accepted = set(signature.parameters) - {"self"}
+        unknown = [k for k in grid if k not in accepted]
+        if unknown:
+            raise ConfigError(f"selection.grids.{learner_name}.{unknown[0]}", f"a constructor argument of {cls.__name__}: one of {sorted(accepted)}", unknown[0])
+
+
+def _check_data(x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    if not isinstance(x, torch.Tensor) or x.ndim != 2 or not torch.is_floating_point(x):
+        raise ValueError(f"select: x must be a floating (n, d) tensor, got {getattr(x, 'shape', type(x))}")
+    y, repetitions = torch.as_tensor(y), torch.as_tensor(repetitions)
+    if y.shape != (x.shape[0],) or repetitions.shape != (x.shape[0],):
+        raise ValueError(f"select: x {tuple(x.shape)}, y {tuple(y.shape)} and repetitions {tuple(repetitions.shape)} must share n")
+    return x, y.to(torch.int64), repetitions.to(torch.int64)

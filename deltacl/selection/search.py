@@ -1,0 +1,301 @@
+"""Grid search by cross-validated balanced accuracy, with one tie-break rule for every learner.
+
+Scoring (SPEC §5): a grid point's fold scores are the balanced accuracies
+(:func:`deltacl.metrics.balanced_accuracy`) of a model trained on each fold's training set
+and tested on its validation set; its *score* is ``mean - penalty * std`` over the folds
+(``penalty = 2``, the paper's robust choice; ``std`` with ``ddof = 0`` by default).
+
+Choice: the highest score wins; grid points within ``tol = 1e-12`` of the best score are
+tied, and ties go to the smallest :func:`simplicity_key` (the simplest model), then to the
+earliest grid point. CV scores often saturate at 1.0, so this rule decides many choices.
+
+Example:
+    >>> rows = [Row({"lam": 0.1}, (1.0, 1.0)), Row({"lam": 10.0}, (1.0, 1.0)), Row({"lam": 1.0}, (0.9, 1.0))]
+    >>> round(rows[2].mean, 6), round(rows[2].std, 6), round(rows[2].score, 6)
+    (0.95, 0.05, 0.85)
+    >>> rows[choose("rlsc", rows)].params  # tie at 1.0: the strongest regularization wins
+    {'lam': 10.0}
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from deltacl.learners.base import Learner
+from deltacl.metrics import balanced_accuracy
+from deltacl.selection.folds import Fold
+from deltacl.selection.grids import grid_points
+
+PENALTY = 2.0
+TIE_TOL = 1e-12
+
+
+# -- the tie-break rule -----------------------------------------------------------------
+def _num(params: Mapping[str, Any], *names: str, default: float = 0.0) -> float:
+    for name in names:
+        if name in params and params[name] is not None:
+            return float(params[name])
+    return default
+
+
+def _mlp_key(params: Mapping[str, Any]) -> tuple:
+    """Fewer hidden layers, then fewer units (SPEC §5).
+
+    Accepts either a list of layer widths (``hidden_sizes`` / ``hidden_layer_sizes`` /
+    ``hidden``) or a layer count (``hidden_layers`` / ``n_layers`` / ``layers``) with one
+    width (``hidden_units`` / ``n_units`` / ``units`` / ``width``).
+    """
+    for name in ("hidden_sizes", "hidden_layer_sizes", "hidden"):
+        sizes = params.get(name)
+        if isinstance(sizes, (list, tuple)):
+            return (len(sizes), sum(float(s) for s in sizes), tuple(float(s) for s in sizes))
+    return (_num(params, "hidden_layers", "n_layers", "layers"), _num(params, "hidden_units", "n_units", "units", "width"))
+
+
+#: ``{learner name: params -> key}``, smaller = simpler (stronger regularization / smaller model).
+SIMPLICITY_RULES: dict[str, Callable[[Mapping[str, Any]], tuple]] = {
+    # ridge: a larger lambda is a stronger regularization
+    "rlsc": lambda p: (-_num(p, "lam"),),
+    # then a smaller gamma is a wider, smoother kernel; then fewer random features
+    "rf_rlsc": lambda p: (-_num(p, "lam"), _num(p, "gamma"), _num(p, "n_features", "M")),
+    # a larger k averages more neighbours: a smoother, lower-variance decision rule (the
+    # kNN model's size is its reference set, the same for every k, so smoothness decides)
+    "knn": lambda p: (-_num(p, "k", "n_neighbors"),),
+    "mlp": _mlp_key,
+    # fewer trees is a smaller model
+    "random_forest": lambda p: (_num(p, "n_trees", "n_estimators", "T"),),
+    # a smaller C is a stronger regularization (C = 1 / lambda); then a wider kernel; then fewer features
+    "rf_svm": lambda p: (_num(p, "C", "c"), _num(p, "gamma"), _num(p, "n_features", "M")),
+    "lda": lambda p: (),
+}
+SIMPLICITY_RULES["rfor"] = SIMPLICITY_RULES["random_forest"]
+
+
+def simplicity_key(learner_name: str, params: Mapping[str, Any], learner_cls: type | None = None) -> tuple:
+    """Sort key of a grid point's ``params``: smaller = simpler; the tie-break of every search.
+
+    A learner class with a classmethod ``simplicity(params) -> tuple`` defines its own key;
+    otherwise :data:`SIMPLICITY_RULES` (RLSC: larger lambda; RF-RLSC: larger lambda, then
+    smaller gamma; kNN: larger k; MLP: fewer layers, then fewer units; random forest: fewer
+    trees; RF-SVM: smaller C, then smaller gamma); unknown learners get ``()`` so the grid
+    order decides.
+
+    Example:
+        >>> simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 0.1}) < simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 1.0})
+        True
+        >>> simplicity_key("mlp", {"hidden_layers": 1, "hidden_units": 100}) < simplicity_key("mlp", {"hidden_layers": 2, "hidden_units": 25})
+        True
+    """
+    cls = learner_cls if learner_cls is not None else learner_class(learner_name)
+    hook = getattr(cls, "simplicity", None) if cls is not None else None
+    if callable(hook):
+        return tuple(hook(dict(params)))
+    rule = SIMPLICITY_RULES.get(learner_name)
+    return rule(params) if rule is not None else ()
+
+
+def learner_class(learner_name: str) -> type | None:
+    """The learner class of a registry name, or ``None`` (RLSC and RF-RLSC without the registry)."""
+    from deltacl.learners import RFRLSC, RLSC
+
+    builtin = {RLSC.name: RLSC, RFRLSC.name: RFRLSC}
+    if learner_name in builtin:
+        return builtin[learner_name]
+    try:
+        from deltacl.learners import registry
+
+        return registry().get(learner_name)
+    except Exception:  # a baseline module being edited must not break the tie-break of others
+        return None
+
+
+# -- scoring ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Row:
+    """One grid point: its ``params`` and the ``fold_scores`` (balanced accuracy per fold)."""
+
+    params: dict[str, Any]
+    fold_scores: tuple[float, ...]
+    penalty: float = PENALTY
+    ddof: int = 0
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.fold_scores))
+
+    @property
+    def std(self) -> float:
+        return float(np.std(self.fold_scores, ddof=self.ddof)) if len(self.fold_scores) > self.ddof else 0.0
+
+    @property
+    def score(self) -> float:
+        """``mean - penalty * std`` over the folds."""
+        return self.mean - self.penalty * self.std
+
+
+def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner_cls: type | None = None) -> int:
+    """Index of the chosen row: best score, ties within ``tol`` to the simplest, then the first."""
+    if not rows:
+        raise ValueError("choose: no grid points")
+    scores = np.array([r.score for r in rows])
+    if np.isnan(scores).all():
+        raise ValueError("choose: every grid point scored NaN")
+    best = np.nanmax(scores)
+    tied = [i for i, s in enumerate(scores) if s >= best - tol]
+    return min(tied, key=lambda i: (simplicity_key(learner_name, rows[i].params, learner_cls), i))
+
+
+# -- the result -------------------------------------------------------------------------
+@dataclass
+class SearchResult:
+    """Outcome of one search.
+
+    Attributes:
+        learner: registry name. ``base_params``: the parameters every grid point starts from.
+        grid: ``{parameter: values}`` searched (``{}``: no search). ``rows``: one
+            :class:`Row` per grid point, in grid order. ``chosen_index``: the winner's row
+            (``None`` without a search). ``elapsed_s``: wall time of the search.
+        method: ``"fast"`` (one eigendecomposition per fold, :mod:`~deltacl.selection.rlsc_fast`),
+            ``"generic"`` (a fit per grid point and fold) or ``"none"``.
+    """
+
+    learner: str
+    base_params: dict[str, Any]
+    grid: dict[str, list[Any]]
+    rows: list[Row]
+    chosen_index: int | None
+    elapsed_s: float
+    method: str
+    n_folds: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def chosen(self) -> dict[str, Any]:
+        """The chosen grid values (``{}`` without a search)."""
+        return {} if self.chosen_index is None else dict(self.rows[self.chosen_index].params)
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """Everything to build the chosen learner: ``{**base_params, **chosen}``."""
+        return {**self.base_params, **self.chosen}
+
+    @property
+    def best(self) -> Row | None:
+        return None if self.chosen_index is None else self.rows[self.chosen_index]
+
+    def to_rows(self) -> list[dict[str, Any]]:
+        """Flat dicts for CSV: learner, method, the grid values, mean, std, score, chosen, fold_<k>."""
+        out = []
+        for i, r in enumerate(self.rows):
+            row: dict[str, Any] = {"learner": self.learner, "method": self.method, **r.params, "mean": r.mean, "std": r.std, "score": r.score, "chosen": i == self.chosen_index}
+            row.update({f"fold_{k}": v for k, v in enumerate(r.fold_scores)})
+            out.append(row)
+        return out
+
+    def to_csv(self, path: str | os.PathLike) -> None:
+        rows = self.to_rows()
+        if not rows:
+            return
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+
+    def values(self, value: str = "score") -> np.ndarray:
+        """``(n_points,)`` of ``"score"``, ``"mean"`` or ``"std"``, in grid order."""
+        if value not in ("score", "mean", "std"):
+            raise ValueError(f"SearchResult: value must be 'score', 'mean' or 'std', got {value!r}")
+        return np.array([getattr(r, value) for r in self.rows], dtype=np.float64)
+
+    def array(self, keys: Sequence[str], value: str = "score") -> tuple[list[list[Any]], np.ndarray]:
+        """The grid reshaped over ``keys``: ``(axes, array of shape [len(a) for a in axes])``.
+
+        Every other grid parameter must have a single value.
+        """
+        varying = [k for k, v in self.grid.items() if len(v) > 1 and k not in keys]
+        missing = [k for k in keys if k not in self.grid]
+        if missing or varying:
+            raise ValueError(f"SearchResult.array({list(keys)}): grid has {list(self.grid)}; missing {missing}, other varying parameters {varying}")
+        axes = [list(self.grid[k]) for k in keys]
+        out = np.full([len(a) for a in axes], np.nan)
+        vals = self.values(value)
+        for r, v in zip(self.rows, vals):
+            out[tuple(a.index(r.params[k]) for a, k in zip(axes, keys))] = v
+        return axes, out
+
+    def heatmap(self, row_key: str = "lam", col_key: str = "gamma", value: str = "score") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(row_values (R,), col_values (C,), values (R, C))``, e.g. lambda x gamma or C x gamma."""
+        (rows, cols), arr = self.array([row_key, col_key], value)
+        return np.asarray(rows), np.asarray(cols), arr
+
+    def curve(self, key: str, value: str = "score") -> tuple[np.ndarray, np.ndarray]:
+        """``(values (P,), scores (P,))`` along one parameter, e.g. lambda, k, T or M."""
+        (axis,), arr = self.array([key], value)
+        return np.asarray(axis), arr
+
+
+# -- the generic search -----------------------------------------------------------------
+def fold_accuracy(learner: Learner, x: torch.Tensor, y: torch.Tensor, fold: Fold) -> float:
+    """Fit ``learner`` on the fold's training windows; balanced accuracy on its validation windows."""
+    train, val = fold
+    learner.fit(x[train], y[train])
+    return balanced_accuracy(learner.predict(x[val]), y[val], num_classes=int(y.max()) + 1)
+
+
+def grid_search(
+    learner_cls: type[Learner],
+    base_params: Mapping[str, Any],
+    grid: Mapping[str, list[Any]],
+    x: torch.Tensor,
+    y: torch.Tensor,
+    folds: Sequence[Fold],
+    *,
+    penalty: float = PENALTY,
+    ddof: int = 0,
+    tol: float = TIE_TOL,
+    learner_name: str | None = None,
+) -> SearchResult:
+    """Score every grid point by a fit per fold (any learner).
+
+    Args:
+        learner_cls: a :class:`Learner` class, built as ``learner_cls(**base_params, **point)``.
+        base_params: fixed constructor arguments; grid values override them.
+        grid: ``{parameter: values}`` (see :mod:`~deltacl.selection.grids`).
+        x: ``(n, d)`` features, y: ``(n,)`` labels; folds: from
+            :func:`~deltacl.selection.folds.segment_block_folds`.
+
+    Example:
+        >>> from deltacl.learners import RLSC
+        >>> from deltacl.selection.folds import segment_block_folds
+        >>> y = torch.arange(3).repeat_interleave(16); reps = torch.arange(2).repeat_interleave(8).repeat(3)
+        >>> x = torch.randn(48, 4, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
+        >>> res = grid_search(RLSC, {}, {"lam": [0.1, 1.0]}, x, y, segment_block_folds(y, reps, 4, gap=1))
+        >>> len(res.rows), sorted(res.chosen)
+        (2, ['lam'])
+    """
+    name = learner_name or learner_cls.name
+    if not grid:
+        return no_search(name, base_params, len(folds))
+    start = time.perf_counter()
+    rows = []
+    for point in grid_points(grid):
+        scores = tuple(fold_accuracy(learner_cls(**{**base_params, **point}), x, y, fold) for fold in folds)
+        rows.append(Row(point, scores, penalty, ddof))
+    index = choose(name, rows, tol, learner_cls)
+    return SearchResult(name, dict(base_params), {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "generic", len(folds))
+
+
+def no_search(learner_name: str, base_params: Mapping[str, Any], n_folds: int = 0) -> SearchResult:
+    """The result for a learner without hyperparameters: ``base_params``, nothing scored."""
+    return SearchResult(learner_name, dict(base_params), {}, [], None, 0.0, "none", n_folds)
+
+
+__all__ = ["PENALTY", "TIE_TOL", "SIMPLICITY_RULES", "Row", "SearchResult", "choose", "fold_accuracy", "grid_search", "learner_class", "no_search", "simplicity_key"]
