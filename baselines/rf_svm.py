@@ -12,7 +12,9 @@ so the intercept ``s w_k[-1]`` is regularized like the other weights, as libline
 The solver is a full-batch Newton method on the generalized Hessian
 ``I + 2C Z_A^T Z_A`` (``A`` = samples inside the margin; Keerthi & DeCoste 2005) with an
 Armijo backtracking line search, all classes at once; it stops when every class's gradient
-norm is below ``tol`` times its norm at ``w = 0`` (default ``1e-10``). The Newton system is
+norm is below ``tol`` times its norm at ``w = 0`` (default ``1e-10``; a ``RuntimeWarning``
+if ``fit`` runs out of ``max_iter``). Moderate ``C`` takes 5-10 iterations; ``C >= 1e3`` with a
+large ``gamma`` (nearly interpolating features) takes 50-100, as the margin set settles. The Newton system is
 solved in the primal (``(M+1) x (M+1)``) or, when there are fewer samples than features,
 in the dual by Woodbury (``n x n``). Deterministic; no random state besides the feature draw.
 
@@ -34,6 +36,7 @@ Example:
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -73,14 +76,16 @@ def newton_direction(z: torch.Tensor, grad: torch.Tensor, active: torch.Tensor, 
     return -(grad - z.T @ u.T)
 
 
-def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, anchor: torch.Tensor, c: float, max_iter: int, tol: float) -> tuple[torch.Tensor, int]:
-    """Newton iterations from ``w: (p, k)``; returns the weights and the iterations run."""
+def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, anchor: torch.Tensor, c: float, max_iter: int, tol: float) -> tuple[torch.Tensor, int, bool]:
+    """Newton iterations from ``w: (p, k)``: the weights, the iterations run, and whether they converged."""
     scale = objective(z, t, torch.zeros_like(w), anchor, c)[1].norm(dim=0).clamp(min=1e-300)
     value, grad, active = objective(z, t, w, anchor, c)
-    for it in range(max_iter):
+    for it in range(max_iter + 1):
         todo = grad.norm(dim=0) > tol * scale
         if not bool(todo.any()):
-            return w, it
+            return w, it, True
+        if it == max_iter:
+            break
         step = newton_direction(z, grad, active, c) * todo.to(w.dtype)
         slope = (grad * step).sum(dim=0)
         alpha = torch.ones_like(value)
@@ -91,9 +96,9 @@ def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, ancho
                 break
             alpha = torch.where(accepted, alpha, alpha / 2)
         else:  # no decrease left at rounding level: stop where we are
-            return w, it
+            return w, it, True
         w, value, grad, active = w + alpha * step, new_value, new_grad, new_active
-    return w, max_iter
+    return w, max_iter, False
 
 
 class RFSVM(Learner):
@@ -123,7 +128,7 @@ class RFSVM(Learner):
         n_features: int = 500,
         seed: int = 0,
         intercept_scaling: float = 1.0,
-        max_iter: int = 100,
+        max_iter: int = 200,
         tol: float = 1e-10,
         update_max_iter: int | None = None,
         anchor: str = "zero",
@@ -142,6 +147,7 @@ class RFSVM(Learner):
         self.feature_map: RandomFourierFeatures | None = None
         self.weights: torch.Tensor | None = None  # (M + 1, c): the last row times s is the intercept
         self.n_iter = 0  # Newton iterations of the last fit / update
+        self.converged = False  # whether they reached tol
         self._module: AffineScorer | None = None
 
     def transform(self, x: torch.Tensor) -> torch.Tensor:
@@ -174,7 +180,9 @@ class RFSVM(Learner):
         cols = columns(self.classes, y)
         targets = -torch.ones(y.shape[0], self.classes.shape[0], dtype=F64)
         targets[torch.arange(y.shape[0]), cols] = 1.0
-        weights, self.n_iter = train_squared_hinge(self.transform(x), targets, start, anchor, self.C, max_iter, self.tol)
+        weights, self.n_iter, self.converged = train_squared_hinge(self.transform(x), targets, start, anchor, self.C, max_iter, self.tol)
+        if not self.converged and max_iter > 0 and max_iter == self.max_iter:
+            warnings.warn(f"RFSVM: Newton did not reach tol={self.tol:g} in {max_iter} iterations (C={self.C:g}, gamma={self.gamma:g}); raise max_iter", RuntimeWarning, stacklevel=3)
         self._set_weights(weights)
 
     def _set_weights(self, weights: torch.Tensor) -> None:

@@ -58,7 +58,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -86,9 +86,9 @@ class DayFile:
     """
 
     path: Path
-    emg: np.ndarray
-    labels: np.ndarray
-    repetitions: np.ndarray
+    emg: np.ndarray = field(repr=False)
+    labels: np.ndarray = field(repr=False)
+    repetitions: np.ndarray = field(repr=False)
     fs: float
     powerline: float
     class_names: tuple[str, ...]
@@ -179,7 +179,7 @@ def _integers(path: Path, name: str, value: Any, n: int | None) -> np.ndarray:
         bad = ~np.isfinite(array) | (array != np.round(array))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise DataFormatError(path, name, "integer values", f"{array[i]!r} at index {i}")
+            raise DataFormatError(path, name, "integer values", f"{array[i].item()!r} at index {i}")
     return array.astype(np.int64)
 
 

@@ -123,6 +123,7 @@ def run_study(
             "class_names": list(recordings[0].class_names),
         }
         del recordings
+        save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
         meta = {
             "n_classes": n_classes,
             "norm_source": config.norm_source,
@@ -171,6 +172,25 @@ def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, conf
     }
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, class_names: list[str], per_day: int = 400) -> None:
+    """Normalized windows of every day (an even subsample), for the report's kernel-PCA panels."""
+    if path.is_file():
+        return
+    chronological = {e.day: e for e in experiences_for_order(days, tuple(range(len(days))), norm_source)}
+    xs, ys, ds = [], [], []
+    for day, exp in sorted(chronological.items()):
+        x = torch.cat([exp.calibration.x, exp.test.x])
+        y = torch.cat([exp.calibration.y, exp.test.y])
+        keep = torch.linspace(0, x.shape[0] - 1, min(per_day, x.shape[0])).round().long()
+        xs.append(x[keep].float())
+        ys.append(y[keep])
+        ds.append(torch.full((keep.numel(),), day, dtype=torch.int64))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"features": torch.cat(xs), "labels": torch.cat(ys), "days": torch.cat(ds), "norm_source": norm_source, "class_names": list(class_names)}, tmp)
     tmp.replace(path)
 
 

@@ -105,9 +105,9 @@ def test_optional_fields_defaults_and_variants(tmp_path):
     day = read_day_file(path)
     assert day.class_names == CLASSES and day.run_starts == (0, n // 2) and day.date == "2024-01-02T10:30"
     assert day.labels.dtype == np.int64 and day.labels.tolist() == arrays["labels"].tolist()
-    plain = read_day_file(write_npz(tmp_path / "S" / "e.npz", arrays, {"fs": FS, "powerline": MAINS}))
+    plain = read_day_file(write_npz(tmp_path / "T" / "e.npz", arrays, {"fs": FS, "powerline": MAINS}))
     assert plain.class_names == ("c0", "c1", "c2") and plain.run_starts == (0,) and plain.date is None
-    rec = FolderDataset(tmp_path).load_subject("S")[0]
+    rec = FolderDataset(tmp_path, subjects=["S"]).load_subject("S")[0]
     assert rec.runs() == [(0, n // 2), (n // 2, n)]
 
 

@@ -1,0 +1,122 @@
+"""``python -m deltacl.report <run folder>... [--out DIR]``: figures and tables from stored results.
+
+Reads ``results.csv``, ``summary.json`` and ``kpca/*.pt`` of every run folder given (or found
+below a folder, e.g. a multirun sweep), merges them, and writes PNG figures, Markdown/CSV
+tables and the same figures to TensorBoard under ``<out>/tensorboard``. Nothing is re-trained.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import torch
+
+from deltacl.errors import DeltaclError
+from deltacl.report import figures
+from deltacl.report.results import load_results
+from deltacl.report.stats import comparisons
+
+
+def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[Path]:
+    """Write every figure and table the stored results allow; returns the files written."""
+    results = load_results(paths)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    figs = {}
+    per_day = results.per_day_rows()
+    figs["accuracy_per_day"] = figures.per_day_boxplots(per_day, results.learners(), results.settings())
+    if {"rf_rlsc", "rlsc"} <= set(results.learners()):
+        diffs = figures.paired_difference(per_day, "rf_rlsc", "rlsc")
+        if diffs:
+            figs["rf_rlsc_minus_rlsc"] = figures.difference_figure(diffs, "rf_rlsc", "rlsc")
+    times = prediction_times(results.summaries)
+    if times:
+        figs["prediction_time"] = figures.prediction_time_figure(times)
+    for run in results.runs:
+        for sample_path in sorted((run / "kpca").glob("*.pt")):
+            name = f"kpca_{sample_path.stem}"
+            if name not in figs:
+                sample = torch.load(sample_path, weights_only=True)
+                figs[name] = figures.kpca_figure(sample, kpca_gamma, sample.get("class_names"), f"subject {sample_path.stem}")
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(log_dir=str(out / "tensorboard"))
+    for name, fig in figs.items():
+        path = out / f"{name}.png"
+        fig.savefig(path, dpi=130)
+        writer.add_figure(f"report/{name}", fig, close=True)
+        written.append(path)
+    writer.close()
+    written += write_tables(results, out)
+    return written
+
+
+def prediction_times(summaries: list[dict]) -> dict[str, float]:
+    """Mean us per predicted window for each learner, from the runs' recorded timings."""
+    totals: dict[str, list[float]] = {}
+    for s in summaries:
+        seconds = sum(t.get("predict_s", 0.0) for t in s.get("timings", {}).values())
+        windows = sum(t.get("predicted_windows", 0) for t in s.get("timings", {}).values())
+        if windows:
+            totals.setdefault(s["learner"], []).append(1e6 * seconds / windows)
+    return {k: sum(v) / len(v) for k, v in totals.items()}
+
+
+def write_tables(results, out: Path) -> list[Path]:
+    rows = comparisons(results.rows)
+    written = []
+    if rows:
+        path = out / "statistics.csv"
+        keys = ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keys, restval="")
+            w.writeheader()
+            w.writerows(rows)
+        md = ["| comparison | n | median diff | W | p | effect size (rank-biserial) |", "| --- | --- | --- | --- | --- | --- |"]
+        md += [f"| {r['comparison']} | {r['n']} | {r['median_difference']:+.4f} | {r['statistic']:.1f} | {r['p_value']:.3g} | {r['effect_size']:+.2f} |" for r in rows]
+        (out / "statistics.md").write_text("\n".join(md) + "\n")
+        written += [path, out / "statistics.md"]
+    table = per_day_table_rows(results)
+    path = out / "accuracy_per_day.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    written.append(path)
+    return written
+
+
+def per_day_table_rows(results) -> list[dict]:
+    import numpy as np
+
+    cells: dict[tuple, list[float]] = {}
+    for r in results.per_day_rows():
+        cells.setdefault((r["learner"], r["setting"], r["day_position"]), []).append(r["accuracy"])
+    return [
+        {"learner": l, "setting": s, "day": p + 1, "mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)}
+        for (l, s, p), v in sorted(cells.items())
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m deltacl.report", description=__doc__)
+    parser.add_argument("runs", nargs="+", help="run folders, or folders holding run folders (a multirun sweep)")
+    parser.add_argument("--out", default=None, help="output folder (default: <first run>/report)")
+    parser.add_argument("--kpca-gamma", type=float, default=0.05, help="Gaussian kernel width of the KPCA panels")
+    args = parser.parse_args(argv)
+    out = Path(args.out) if args.out else Path(args.runs[0]) / "report"
+    try:
+        written = write_report(args.runs, out, args.kpca_gamma)
+    except DeltaclError as exc:
+        print(f"deltacl.report: error: {exc}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""The paper's figures, from stored results only (no re-training).
+
+Each function takes what the run stored and returns a matplotlib figure; the report command
+writes them as PNG and into TensorBoard.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+SETTING_COLORS = {"batch": "#d95f02", "incremental": "#1b9e77", "joint": "#7570b3"}
+
+
+def per_day_boxplots(rows: list[dict], learners: list[str], settings: list[str]):
+    """Per-day balanced accuracy, one panel per learner, settings side by side.
+
+    ``rows``: per-day rows (step == day position); each box spans subjects x orders x test
+    repetitions at one day position.
+    """
+    n_days = 1 + max(r["day_position"] for r in rows)
+    fig, axes = plt.subplots(1, len(learners), figsize=(4.2 * len(learners), 3.6), sharey=True, squeeze=False)
+    width = 0.8 / len(settings)
+    for ax, learner in zip(axes[0], learners):
+        for k, setting in enumerate(settings):
+            data = [[r["accuracy"] for r in rows if r["learner"] == learner and r["setting"] == setting and r["day_position"] == d] for d in range(n_days)]
+            positions = np.arange(n_days) + (k - (len(settings) - 1) / 2) * width
+            keep = [i for i, values in enumerate(data) if values]
+            if not keep:
+                continue
+            parts = ax.boxplot([data[i] for i in keep], positions=positions[keep], widths=width * 0.9, patch_artist=True, showfliers=False)
+            for box in parts["boxes"]:
+                box.set_facecolor(SETTING_COLORS.get(setting, "grey"))
+                box.set_alpha(0.75)
+            ax.plot([], [], color=SETTING_COLORS.get(setting, "grey"), lw=6, alpha=0.75, label=setting)
+        ax.set_xticks(range(n_days), [str(d + 1) for d in range(n_days)])
+        ax.set_xlabel("day (position in the order)")
+        ax.set_title(learner)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0][0].set_ylabel("balanced accuracy")
+    axes[0][-1].legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def paired_difference(rows: list[dict], a: str, b: str, setting: str = "incremental") -> dict[int, list[float]]:
+    """``accuracy(a) - accuracy(b)`` per day position, paired on subject, order, day and repetition."""
+    by_key: dict[tuple, dict[str, float]] = defaultdict(dict)
+    for r in rows:
+        if r["setting"] == setting and r["learner"] in (a, b):
+            by_key[(r["subject"], r["order"], r["day_position"], r["test_repetition"])][r["learner"]] = r["accuracy"]
+    out: dict[int, list[float]] = defaultdict(list)
+    for (_, _, position, _), pair in by_key.items():
+        if len(pair) == 2:
+            out[position].append(pair[a] - pair[b])
+    return dict(sorted(out.items()))
+
+
+def difference_figure(diffs: dict[int, list[float]], a: str, b: str):
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    positions = list(diffs)
+    ax.boxplot([diffs[p] for p in positions], positions=positions, patch_artist=True, showfliers=True)
+    ax.axhline(0.0, color="black", lw=0.8)
+    ax.set_xticks(positions, [str(p + 1) for p in positions])
+    ax.set_xlabel("day (position in the order)")
+    ax.set_ylabel(f"{a} - {b} (balanced accuracy)")
+    ax.set_title(f"incremental {a} minus {b}", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def prediction_time_figure(times_us: dict[str, float]):
+    """Mean prediction time per window (batched, as measured during the run), log scale."""
+    names = sorted(times_us, key=times_us.get)
+    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(names), 3.2))
+    ax.bar(names, [times_us[n] for n in names], color="#4c72b0")
+    ax.set_yscale("log")
+    ax.set_ylabel("us per window (batched)")
+    ax.set_title("prediction time per learner", fontsize=10)
+    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    fig.tight_layout()
+    return fig
+
+
+def gaussian_kpca(x: torch.Tensor, gamma: float, n_components: int = 2):
+    """Kernel PCA with ``k(x, x') = exp(-gamma ||x - x'||^2)``, fitted on ``x: (n, d)``.
+
+    Returns a function projecting new points ``(k, d) -> (k, n_components)``.
+    """
+    x = x.double()
+    kernel = torch.exp(-gamma * torch.cdist(x, x).square())
+    n = x.shape[0]
+    ones = torch.full((n, n), 1.0 / n, dtype=torch.float64)
+    centered = kernel - ones @ kernel - kernel @ ones + ones @ kernel @ ones
+    values, vectors = torch.linalg.eigh(centered)
+    values, vectors = values.flip(0)[:n_components], vectors.flip(1)[:, :n_components]
+    alphas = vectors / values.clamp_min(1e-12).sqrt()
+    col_mean = kernel.mean(0)
+    total_mean = kernel.mean()
+
+    def project(z: torch.Tensor) -> torch.Tensor:
+        k = torch.exp(-gamma * torch.cdist(z.double(), x).square())
+        k = k - k.mean(1, keepdim=True) - col_mean[None, :] + total_mean
+        return k @ alphas
+
+    return project
+
+
+def kpca_figure(sample: dict, gamma: float, class_names: list[str] | None, title: str):
+    """2-D Gaussian-kernel PCA fitted on all days: one panel per day, plus all days by day."""
+    x, labels, days = sample["features"], sample["labels"], sample["days"]
+    project = gaussian_kpca(x, gamma)
+    z = project(x).numpy()
+    day_ids = sorted(set(days.tolist()))
+    fig, axes = plt.subplots(1, len(day_ids) + 1, figsize=(2.8 * (len(day_ids) + 1), 3.0), sharex=True, sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for ax, day in zip(axes, day_ids):
+        mask = (days == day).numpy()
+        for c in sorted(set(labels[mask].tolist())):
+            sel = mask & (labels.numpy() == c)
+            name = class_names[c] if class_names and c < len(class_names) else str(c)
+            ax.scatter(z[sel, 0], z[sel, 1], s=4, color=cmap(c % 10), label=name)
+        ax.set_title(f"day {day + 1}", fontsize=9)
+    for day in day_ids:
+        sel = (days == day).numpy()
+        axes[-1].scatter(z[sel, 0], z[sel, 1], s=3, color=plt.get_cmap("viridis")(day / max(1, len(day_ids) - 1)), label=f"day {day + 1}")
+    axes[-1].set_title("all days (colour = day)", fontsize=9)
+    axes[0].legend(fontsize=6, markerscale=2, loc="best")
+    axes[-1].legend(fontsize=6, markerscale=2, loc="best")
+    fig.suptitle(f"{title} - Gaussian kernel PCA, gamma = {gamma}", fontsize=10)
+    fig.tight_layout()
+    return fig

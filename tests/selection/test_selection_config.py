@@ -1,0 +1,108 @@
+"""``selection=paper`` / ``selection=fast``: compose, instantiate, SPEC §5 grid sizes, ``select``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from deltacl.app import config_dir
+from deltacl.errors import ConfigError
+from deltacl.learners import RFRLSC, RLSC, registry
+from deltacl.selection import ModelSelection, grid_size
+
+from test_selection_rlsc_fast import toy
+
+
+def selection(name: str) -> ModelSelection:
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"selection={name}"])
+    assert cfg.selection.name == name
+    sel = instantiate(cfg.selection)
+    assert isinstance(sel, ModelSelection) and sel.name == name
+    return sel
+
+
+def test_none_stays_a_plain_name():
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["selection=none"])
+    assert dict(cfg.selection) == {"name": "none"}
+
+
+def test_paper_grids_are_exactly_spec_section_5():
+    sel = selection("paper")
+    assert (sel.folds, sel.gap, sel.penalty) == (10, 3, 2.0)
+    g = sel.grids
+    assert g["knn"] == {"k": list(range(1, 50))}
+    assert grid_size(g["mlp"]) == 9 and g["mlp"] == {"hidden_layers": [1, 2, 3], "hidden_units": [25, 50, 100]}
+    trees = g["random_forest"]["n_trees"]
+    assert len(trees) == 50 and len(set(trees)) == 50 and trees[0] == 1 and trees[-1] == 120
+    assert g["rlsc"] == {"lam": np.logspace(-4, 3, 50).tolist()}
+    assert grid_size(g["rf_rlsc"]) == 2500 and g["rf_rlsc"]["n_features"] == [500]
+    assert g["rf_rlsc"]["lam"] == RFRLSC.hyperparameter_grid()["lam"] and g["rf_rlsc"]["gamma"] == RFRLSC.hyperparameter_grid()["gamma"]
+    assert g["rf_rlsc"]["gamma"][0] == pytest.approx(5e-4) and g["rf_rlsc"]["gamma"][-1] == pytest.approx(50.0)
+    assert grid_size(g["rf_svm"]) == 2500 and g["rf_svm"]["n_features"] == [500]
+    assert g["rf_svm"]["C"][0] == pytest.approx(1e-3) and g["rf_svm"]["C"][-1] == pytest.approx(1e4) and len(g["rf_svm"]["gamma"]) == 50
+    assert g["lda"] == {}
+    assert sel.m_study_n_features == [10, 20, 50, 100, 200, 500, 1000]
+
+
+def test_paper_grids_name_constructor_arguments_of_the_registered_learners():
+    sel = selection("paper")
+    for name, cls in registry().items():
+        if name in sel.grids and sel.grids[name]:
+            ModelSelection._check_grid_keys(name, cls, sel.grids[name])
+
+
+def test_fast_is_smaller():
+    paper, fast = selection("paper"), selection("fast")
+    assert fast.folds == 5 and set(fast.grids) == set(paper.grids)
+    for name in paper.grids:
+        assert grid_size(fast.grids[name]) <= grid_size(paper.grids[name])
+    assert grid_size(fast.grids["rf_rlsc"]) == 64
+
+
+def test_select_uses_the_fast_path_and_returns_buildable_params():
+    x, y, reps = toy(windows=20)
+    sel = ModelSelection(name="t", folds=5, gap=3, grids={"rf_rlsc": {"n_features": [32], "lam": {"logspace": [-3, 1, 3]}, "gamma": {"geomspace": [0.1, 10, 3]}}, "rlsc": {"lam": [0.1, 1.0]}, "lda": {}})
+    base = {"_target_": "deltacl.learners.RFRLSC", "lam": 0.01, "gamma": 0.5, "n_features": 500, "seed": 7, "forgetting": 1.0}
+    res = sel.select("rf_rlsc", base, x, y, reps)
+    assert res.method == "fast" and len(res.rows) == 9 and res.extra["selection"] == "t"
+    model = RFRLSC(**res.params)
+    assert model.seed == 7 and model.n_random == 32 and "_target_" not in res.params
+    generic = ModelSelection(name="t", folds=5, gap=3, fast_path=False, grids=sel.grids).select("rf_rlsc", base, x, y, reps)
+    assert generic.method == "generic" and generic.chosen == res.chosen
+    assert sel.select("rlsc", {"lam": 1.0}, x, y, reps).method == "fast"
+    # no grid: the base parameters, unsearched
+    none = sel.select("lda", {"shrinkage": 0.0}, x, y, reps)
+    assert none.method == "none" and none.params == {"shrinkage": 0.0} and none.rows == []
+    # a learner missing from the config: its class's own grid
+    assert ModelSelection(folds=5).grid_for("rlsc") == {"lam": RLSC.hyperparameter_grid()["lam"]}
+
+
+def test_generic_learners_and_clear_errors():
+    x, y, reps = toy(windows=20)
+    sel = ModelSelection(name="t", folds=5, gap=3, grids={"knn": {"k": [1, 3]}, "rlsc": {"nope": [1]}, "ghost": {"a": [1, 2]}})
+    if "knn" in registry():
+        res = sel.select("knn", {}, x, y, reps)
+        assert res.method == "generic" and len(res.rows) == 2
+    with pytest.raises(ConfigError, match=r"selection.grids.rlsc.nope"):
+        sel.select("rlsc", {}, x, y, reps)
+    with pytest.raises(ConfigError, match="registered learner"):
+        sel.select("ghost", {}, x, y, reps)
+    with pytest.raises(ValueError, match="share n"):
+        sel.select("knn", {}, x, y[:-1], reps)
+    with pytest.raises(ConfigError, match="selection.grids.rlsc.lam"):
+        ModelSelection(grids={"rlsc": {"lam": {"logspace": [1, 2]}}})
+    with pytest.raises(ConfigError, match="selection.folds"):
+        ModelSelection(folds=1)
+
+
+def test_m_study_from_the_config():
+    x, y, reps = toy(n_classes=3, windows=20, d=4)
+    sel = ModelSelection(name="t", folds=5, gap=3, m_study={"n_features": [8, 64]})
+    study = sel.m_study({"lam": 0.1, "gamma": 1.0, "seed": 0}, x, y, reps)
+    assert [r.params["n_features"] for r in study.curve.rows] == [8, 64] and 0 <= study.kernel.mean <= 1
+    with pytest.raises(ConfigError, match="m_study"):
+        ModelSelection(name="t").m_study({"lam": 0.1, "gamma": 1.0}, x, y, reps)
