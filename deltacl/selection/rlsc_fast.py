@@ -35,7 +35,8 @@ Example:
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -137,6 +138,22 @@ def fold_accuracies(phi: torch.Tensor, y: torch.Tensor, folds: Sequence[Fold], l
 
 
 # -- the search -------------------------------------------------------------------------
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run the block with ``n`` torch threads (``None``: as is), then restore the setting."""
+    if n is None:
+        yield
+        return
+    if int(n) != n or n < 1:
+        raise ValueError(f"rlsc_fast: num_threads must be an integer >= 1 or None, got {n}")
+    saved = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(saved)
+
+
 def feature_matrix(learner_name: str, params: Mapping[str, Any], x: torch.Tensor) -> torch.Tensor:
     """``(n, m)`` float64 features of ``x: (n, d)`` exactly as ``learner(**params).fit`` maps them."""
     model = _CLASSES[learner_name](**params)
@@ -156,12 +173,16 @@ def rlsc_grid_search(
     ddof: int = 0,
     tol: float = TIE_TOL,
     side: str = "auto",
+    num_threads: int | None = None,
 ) -> SearchResult:
     """The fast path of :func:`~deltacl.selection.search.grid_search` for ``rlsc`` / ``rf_rlsc``.
 
     Same arguments and result (rows in grid order, same scoring and tie-break), computed
     with one eigendecomposition per (feature-map setting, fold). ``side``: ``"auto"``
-    (the smaller of ``m`` and ``n_tr``), ``"primal"`` or ``"dual"``.
+    (the smaller of ``m`` and ``n_tr``), ``"primal"`` or ``"dual"``. ``num_threads``: torch
+    threads during the search (restored after; ``None`` = unchanged). On a busy small
+    machine 1 thread can be several times faster: LAPACK's ``eigh`` at n ~ 400 spends
+    most of its time synchronizing threads when the cores are shared.
     """
     if not supports_fast_path(learner_name, grid):
         raise ValueError(f"rlsc_fast: no fast path for {learner_name!r} over {sorted(grid)}; it varies only {FAST_PARAMS.get(learner_name, ())}")
@@ -176,9 +197,10 @@ def rlsc_grid_search(
     lam_t = torch.tensor(lams, dtype=_F64)
     others = {k: v for k, v in grid.items() if k != "lam"}
     accuracies: dict[tuple, np.ndarray] = {}
-    for combo in grid_points(others):
-        phi = feature_matrix(learner_name, {**base, **combo, "lam": lams[0]}, x)
-        accuracies[tuple(combo.values())] = fold_accuracies(phi, y, folds, lam_t, side)
+    with torch_threads(num_threads):
+        for combo in grid_points(others):
+            phi = feature_matrix(learner_name, {**base, **combo, "lam": lams[0]}, x)
+            accuracies[tuple(combo.values())] = fold_accuracies(phi, y, folds, lam_t, side)
     rows = []
     for point in grid_points(grid):
         lam_index = lams.index(float(point["lam"])) if "lam" in point else 0

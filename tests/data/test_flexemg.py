@@ -22,7 +22,6 @@ from deltacl.errors import ConfigError, DataFormatError
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "flexemg"
 needs_real = pytest.mark.skipif(not (REAL / "data").is_dir(), reason=f"real flexemg data not found at {REAL} (shared/ beside the repository clone)")
-realdata = [pytest.mark.realdata, needs_real]
 
 TRIAL = 28000
 LSB = 0.0030517578125

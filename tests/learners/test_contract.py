@@ -15,7 +15,14 @@ from deltacl.learners import Learner, registry
 
 REGISTRY = registry()
 
-SMALL: dict[str, dict] = {"rlsc": {"lam": 0.1}, "rf_rlsc": {"lam": 0.05, "gamma": 1.0, "n_features": 48, "seed": 1}}
+SMALL: dict[str, dict] = {
+    "rlsc": {"lam": 0.1},
+    "rf_rlsc": {"lam": 0.05, "gamma": 1.0, "n_features": 48, "seed": 1},
+    "knn": {"k": 3},
+    "mlp": {"hidden_layers": 1, "units": 32, "lr": 0.01, "max_epochs": 60, "update_epochs": 20, "seed": 0},
+    "random_forest": {"n_trees": 10, "seed": 0},
+    "rf_svm": {"C": 10.0, "gamma": 1.0, "n_features": 64, "seed": 1},
+}
 
 
 def make(name: str) -> Learner:
