@@ -51,11 +51,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         raise ConfigError("preprocessing.normalization", f"one of {list(NORM_SOURCES)}", norm_source)
     if cfg.export.enabled and not cfg.checkpoints:
         raise ConfigError("export.enabled", "checkpoints=true (the controller is built from the stream checkpoints)", True)
-    if cfg.selection.name != "none":
-        raise ConfigError("selection", "selection=none (model selection is not part of this release)", cfg.selection.name)
     scenario = instantiate(cfg.scenario)
     chain = instantiate(cfg.preprocessing.chain)
-    make_learner = lambda: instantiate(cfg.learner)  # noqa: E731 - a fresh learner per stream
+    make_learner = lambda **params: instantiate(cfg.learner, **params)  # noqa: E731 - a fresh learner per stream
+    selection = None if cfg.selection.name == "none" else instantiate(cfg.selection)
     learner_name = make_learner().name  # constructing one validates its hyperparameters
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
@@ -71,7 +70,15 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             make_learner,
             scenario,
             run_dir,
-            StudyConfig(learner_name=learner_name, norm_source=norm_source, seed=int(cfg.seed), progress=bool(cfg.progress), checkpoints=bool(cfg.checkpoints)),
+            StudyConfig(
+                learner_name=learner_name,
+                norm_source=norm_source,
+                seed=int(cfg.seed),
+                progress=bool(cfg.progress),
+                checkpoints=bool(cfg.checkpoints),
+                selection=selection,
+                base_params=base_params(cfg.learner),
+            ),
             logger,
         )
     finally:
@@ -99,6 +106,12 @@ def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
             written.append(save_controller(controller, run_dir / "controllers" / ckpt.name, ckpt))
     print(f"exported {len(written)} controller(s) to {run_dir / 'controllers'}")
     return written
+
+
+def base_params(learner_cfg: DictConfig) -> dict:
+    """The learner config as constructor arguments (Hydra's ``_target_`` & co. dropped)."""
+    params = OmegaConf.to_container(learner_cfg, resolve=True)
+    return {k: v for k, v in params.items() if not (k.startswith("_") and k.endswith("_"))}
 
 
 def _main(cfg: DictConfig) -> None:

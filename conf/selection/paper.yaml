@@ -13,6 +13,7 @@ penalty: 2.0        # score = mean - 2 std over the folds
 std_ddof: 0
 tie_tol: 1.0e-12
 fast_path: true     # RLSC / RF-RLSC: all lambdas of a fold from one eigendecomposition
+threads: 1          # torch threads while searching (null = unchanged); 1 is fastest on a shared 2-core machine
 grids:
   knn:
     k: {range: [1, 50]}                        # 1..49

@@ -32,7 +32,8 @@ How a subject becomes :class:`~deltacl.data.recording.Recording` days:
   ``labelnames[k - 1]``), then rest up to the end. ``trim`` (0.2 = the original authors'
   choice) marks that fraction of every period at *both* ends as
   :data:`~deltacl.data.recording.UNLABELED` (transitions): the four holds and the first rest
-  period alike. Trimmed samples stay in the signal, so filters see continuous data.
+  period alike (``round(trim * 5000)`` = 1000 samples at each end, leaving 3000 labeled
+  samples per period). Trimmed samples stay in the signal, so filters see continuous data.
 * **Rest**: the first rest period of a trial is that trial's rest repetition. The final rest
   period (25000..28000) is UNLABELED: a (class, repetition) must be one contiguous block, and
   the first period alone already gives rest as much data as each gesture.
@@ -44,7 +45,7 @@ Checks (each a :class:`~deltacl.errors.DataFormatError` naming the file and fiel
 file, missing ``raw``/``p``/``p.<field>``, ``raw`` not ``(timerest + 4 timegest + trailing
 rest, >= 64)`` (28000 rows by default), non-numeric or non-finite values, ``p.sequence`` not a
 permutation of 1..4, ``timerest``/``timegest`` not the expected 5000, labelnames not the
-documented four, ``lsbmV`` not a positive number. Columns 64..95 must be zero, but two of the
+documented four, ``lsbmV`` not a positive number, ``p.reps`` (when present) not 1. Columns 64..95 must be zero, but two of the
 50 real files carry isolated non-zero values there (6 values in one row of
 Session1Test/001-008, one value in Session1Train/001-010) while their EMG looks normal, so the
 default (``extra_columns="warn"``) warns and ignores those columns; ``"error"`` refuses the
@@ -215,6 +216,7 @@ def read_trial(path: Path, session: int, kind: str, fmt: TrialFormat = TrialForm
     _check_period(path, p, "timegest", fmt.timegest)
     _check_labelnames(path, p)
     sequence = _sequence(path, p)
+    _check_reps(path, p)
     lsb = _lsb(path, p)
     _check_extra_columns(path, raw, fmt.extra_columns)
     return Trial(path, session, kind, raw[:, :FLEXEMG_CHANNELS], lsb, sequence, header_time(mat.get("__header__")))
@@ -299,6 +301,14 @@ def _sequence(path: Path, p: Any) -> tuple[int, ...]:
     return tuple(int(v) for v in values)
 
 
+def _check_reps(path: Path, p: Any) -> None:
+    """``p.reps`` is optional; when present it must say one repetition per trial (the timing assumes it)."""
+    if "reps" in p._fieldnames:
+        want = "1 (one repetition of every gesture per trial)"
+        if _scalar(path, p, "reps", want) != 1:
+            raise DataFormatError(path, "p.reps", want, np.asarray(p.reps).tolist())
+
+
 def _lsb(path: Path, p: Any) -> float:
     want = "a positive number: millivolts per ADC count"
     lsb = _scalar(path, p, "lsbmV", want)
@@ -348,8 +358,8 @@ class FlexEMGDataset:
         subjects: Sequence[str] | None = None,
         sessions: Sequence[int] | None = None,
         trim: float = 0.2,
-        fs: float = FLEXEMG_FS,
-        powerline: float = FLEXEMG_POWERLINE,
+        fs: float | None = FLEXEMG_FS,
+        powerline: float | None = FLEXEMG_POWERLINE,
         timerest: int = 5000,
         timegest: int = 5000,
         n_samples: int | None = 28000,

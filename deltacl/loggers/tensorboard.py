@@ -38,6 +38,37 @@ def matrix_figure(matrix: AccuracyMatrix, day_labels: list[str], title: str):
     return fig
 
 
+def selection_heatmap(rows, cols, values, names, chosen):
+    """CV score (mean - 2 std) over a 2-D grid, log axes, the choice marked."""
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    image = ax.pcolormesh(np.asarray(cols, float), np.asarray(rows, float), values, shading="nearest", cmap="viridis")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(names[1])
+    ax.set_ylabel(names[0])
+    if chosen:
+        ax.plot([chosen[names[1]]], [chosen[names[0]]], "r*", ms=12, label="chosen")
+        ax.legend(loc="lower left", fontsize=8)
+    fig.colorbar(image, ax=ax, label="CV score (mean - 2 std)")
+    fig.tight_layout()
+    return fig
+
+
+def selection_curve(axis, values, name, chosen):
+    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    ax.plot(axis, values, "o-", ms=3)
+    if name in ("lam", "gamma", "C"):
+        ax.set_xscale("log")
+    if chosen:
+        ax.axvline(chosen[name], color="red", lw=0.8)
+    ax.set_xlabel(name)
+    ax.set_ylabel("CV score (mean - 2 std)")
+    fig.tight_layout()
+    return fig
+
+
 class TensorBoardLogger:
     """Writes event files under ``<run_dir>/tensorboard``; ``enabled=False`` writes nothing."""
 
@@ -58,6 +89,20 @@ class TensorBoardLogger:
             self._writer.add_scalar(f"accuracy/{tag}", float(value), global_step=position)
         labels = [str(d + 1) for d in days]
         self._writer.add_figure(f"matrix/{tag}", matrix_figure(matrix, labels, f"{learner} {setting} {subject} order {order}"), close=True)
+
+    def log_selection(self, tag: str, result) -> None:
+        """Model-selection record: a heat map for 2-D grids (lambda x gamma, C x gamma), curves for 1-D ones."""
+        if self._writer is None or not result.rows:
+            return
+        varying = [k for k, v in result.grid.items() if len(v) > 1]
+        if len(varying) == 2:
+            rows, cols, values = result.heatmap(*varying)
+            self._writer.add_figure(f"selection/{tag}", selection_heatmap(rows, cols, values, varying, result.chosen), close=True)
+        elif len(varying) == 1:
+            axis, values = result.curve(varying[0])
+            for x, y in zip(axis, values):
+                self._writer.add_scalar(f"selection/{tag}/{varying[0]}", float(y), global_step=int(x) if float(x).is_integer() else 0)
+            self._writer.add_figure(f"selection/{tag}", selection_curve(axis, values, varying[0], result.chosen), close=True)
 
     def log_hparams(self, hparams: dict, metrics: dict[str, float]) -> None:
         if self._writer is None:

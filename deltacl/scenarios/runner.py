@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 import torch
@@ -25,7 +25,7 @@ from deltacl.learners.base import Learner
 from deltacl.loggers.tensorboard import TensorBoardLogger
 from deltacl.metrics import AccuracyMatrix
 from deltacl.scenarios.days import DaysScenario, order_name
-from deltacl.scenarios.experiences import DaySplits, experiences_for_order
+from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.store import ResultStore, UnitKey, atomic_write_text
 from deltacl.signal.chain import SignalChain
 
@@ -44,6 +44,10 @@ class StudyConfig:
     seed: int = 0
     progress: bool = True
     checkpoints: bool = True
+    #: a :class:`deltacl.selection.ModelSelection` (``None``: the learner config's values) and
+    #: the learner's configured constructor arguments it starts from
+    selection: Any = None
+    base_params: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -88,13 +92,17 @@ def check_days_consistent(recordings: list[Recording]) -> None:
 def run_study(
     dataset: Dataset,
     chain: SignalChain,
-    make_learner: Callable[[], Learner],
+    make_learner: Callable[..., Learner],
     scenario: DaysScenario,
     run_dir: str | Path,
     config: StudyConfig,
     logger: TensorBoardLogger | None = None,
 ) -> dict:
-    """Run every subject x order x setting; returns the summary (also in ``summary.json``)."""
+    """Run every subject x order x setting; returns the summary (also in ``summary.json``).
+
+    ``make_learner(**params)`` builds a fresh learner; with ``config.selection`` the params are
+    the values selected on the first day of each order group (once per subject and first day).
+    """
     run_dir = Path(run_dir)
     store = ResultStore(run_dir)
     ckpt_dir = run_dir / "checkpoints"
@@ -102,6 +110,7 @@ def run_study(
     subjects = dataset.subjects()
     timings: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
     hparams: dict = {}
+    selected: dict[str, dict[str, dict]] = defaultdict(dict)
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
     for subject in subjects:
@@ -132,7 +141,14 @@ def run_study(
         for group, setting in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}")
             experiences = {exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}
-            results = scenario.run_orders(experiences, group.orders, setting, make_learner, meta)
+            first_day = group.orders[0][0]
+            params = {}
+            if config.selection is not None:
+                params, record = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
+                selected[subject][str(first_day)] = record
+            factory = lambda: make_learner(**params)  # noqa: E731 - bound per group
+            meta["row"]["hyperparameters"] = json.dumps(factory().hyperparameters(), sort_keys=True)
+            results = scenario.run_orders(experiences, group.orders, setting, factory, meta)
             store.write(UnitKey(subject, group.name, setting, config.learner_name), [row for r in results for row in r.rows])
             first, order = results[0], group.orders[0]
             hparams = first.learner.hyperparameters()
@@ -146,6 +162,7 @@ def run_study(
     bar.close()
     store.consolidate()
     summary = summarize(store.rows(), config, chain, scenario, hparams, timings, time.perf_counter() - started)
+    summary["selection"] = {"config": None if config.selection is None else config.selection.describe(), "chosen": selected_from_files(run_dir / "selection")}
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     if logger is not None:
         metrics = {f"{s}/average_accuracy": v["average_accuracy"] for s, v in summary["settings"].items()}
@@ -153,6 +170,54 @@ def run_study(
         metrics.update({f"{s}/forward_transfer": v["forward_transfer"] for s, v in summary["settings"].items()})
         logger.log_hparams({"learner": config.learner_name, **hparams, "norm_source": config.norm_source, "filter_mode": chain.mode}, metrics)
     return summary
+
+
+def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Experience, config: StudyConfig, logger) -> tuple[dict, dict]:
+    """Select on the first day's calibration split, or reuse a selection stored by an earlier run.
+
+    Writes ``<folder>/<subject>__day<d>__<learner>.csv`` (every grid point and fold),
+    ``.json`` (the choice) and, for RF-RLSC with an M study configured, ``__m_study.csv``.
+    """
+    stem = f"{subject}__day{first_day}__{config.learner_name}"
+    chosen_file = folder / f"{stem}.json"
+    if chosen_file.is_file():
+        record = json.loads(chosen_file.read_text())
+        return record["chosen"], record
+    folder.mkdir(parents=True, exist_ok=True)
+    cal = first.calibration
+    result = config.selection.select(config.learner_name, config.base_params, cal.x, cal.y, cal.repetitions)
+    if result.rows:
+        result.to_csv(folder / f"{stem}.csv")
+    record = {
+        "subject": subject,
+        "first_day": first_day,
+        "learner": config.learner_name,
+        "chosen": result.chosen,
+        "score": None if result.best is None else result.best.score,
+        "mean": None if result.best is None else result.best.mean,
+        "std": None if result.best is None else result.best.std,
+        "method": result.method,
+        "grid_points": len(result.rows),
+        "folds": result.n_folds,
+        "elapsed_s": result.elapsed_s,
+    }
+    if config.learner_name == "rf_rlsc" and config.selection.m_study_n_features:
+        study = config.selection.m_study({**config.base_params, **result.params}, cal.x, cal.y, cal.repetitions, lam=result.params.get("lam"), gamma=result.params.get("gamma"))
+        rows = study.to_rows()
+        import csv
+
+        with open(folder / f"{stem}__m_study.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    if logger is not None:
+        logger.log_selection(f"{config.learner_name}/{subject}/day{first_day}", result)
+    atomic_write_text(chosen_file, json.dumps(record, indent=2, sort_keys=True))
+    return record["chosen"], record
+
+
+def selected_from_files(folder: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
 
 
 def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig, signal_meta: dict) -> None:

@@ -45,6 +45,7 @@ COLUMNS = (
     "norm_source",
     "filter_mode",
     "seed",
+    "hyperparameters",
 )
 
 

@@ -24,7 +24,7 @@ import torch
 from deltacl.errors import ConfigError
 from deltacl.selection.folds import Fold, segment_block_folds
 from deltacl.selection.grids import expand_grid, grid_size
-from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path
+from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path, torch_threads
 from deltacl.selection.search import PENALTY, TIE_TOL, SearchResult, learner_class, grid_search, no_search
 
 
@@ -64,6 +64,9 @@ class ModelSelection:
             class's ``hyperparameter_grid()``; ``{}`` means no search.
         m_study: ``{"n_features": [...]}`` of the RF-RLSC accuracy-vs-M study, optionally with
             fixed ``lam`` / ``gamma`` (default: the values passed to :meth:`m_study`).
+        threads: torch threads while searching (restored after; ``None``: unchanged). The
+            configs use 1: on a shared 2-core machine the fast path's ``eigh`` (n ~ 400) runs
+            several times faster single-threaded.
         description: free text.
     """
 
@@ -78,6 +81,7 @@ class ModelSelection:
         fast_path: bool = True,
         grids: Mapping[str, Mapping[str, Any]] | None = None,
         m_study: Mapping[str, Any] | None = None,
+        threads: int | None = None,
         description: str = "",
     ) -> None:
         if int(folds) != folds or folds < 2:
@@ -97,6 +101,9 @@ class ModelSelection:
         self.std_ddof = int(std_ddof)
         self.tie_tol = float(tie_tol)
         self.fast_path = bool(fast_path)
+        if threads is not None and (int(threads) != threads or threads < 1):
+            raise ConfigError("selection.threads", "an integer >= 1 or null", threads)
+        self.threads = None if threads is None else int(threads)
         self.description = str(description or "")
         grids = _plain(grids) or {}
         if not isinstance(grids, Mapping):
@@ -110,12 +117,12 @@ class ModelSelection:
         self.m_study_n_features: list[int] = [int(m) for m in expand_grid({"n_features": study["n_features"]}, "selection.m_study")["n_features"]] if "n_features" in study else []
 
     def __repr__(self) -> str:
-        sizes = {k: grid_size(g) for k, g in self.grids.items()}
+        sizes = {k: grid_size(g) if g else 0 for k, g in self.grids.items()}
         return f"ModelSelection(name={self.name!r}, folds={self.folds}, gap={self.gap}, penalty={self.penalty}, grid sizes={sizes})"
 
     def describe(self) -> dict[str, Any]:
         """What a result row should record about the selection."""
-        return {"selection": self.name, "folds": self.folds, "gap": self.gap, "penalty": self.penalty, "std_ddof": self.std_ddof, "tie_tol": self.tie_tol}
+        return {"selection": self.name, "folds": self.folds, "gap": self.gap, "penalty": self.penalty, "std_ddof": self.std_ddof, "tie_tol": self.tie_tol, "threads": self.threads}
 
     # -- pieces -----------------------------------------------------------------------
     def grid_for(self, learner_name: str) -> dict[str, list[Any]]:
@@ -157,10 +164,11 @@ class ModelSelection:
         x, y, repetitions = _check_data(x, y, repetitions)
         folds = self.make_folds(y, repetitions)
         options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol}
-        if self.fast_path and supports_fast_path(learner_name, grid):
-            result = rlsc_grid_search(learner_name, base, grid, x, y, folds, **options)
-        else:
-            result = grid_search(cls, base, grid, x, y, folds, learner_name=learner_name, **options)
+        with torch_threads(self.threads):
+            if self.fast_path and supports_fast_path(learner_name, grid):
+                result = rlsc_grid_search(learner_name, base, grid, x, y, folds, **options)
+            else:
+                result = grid_search(cls, base, grid, x, y, folds, learner_name=learner_name, **options)
         result.extra.update(self.describe())
         return result
 
@@ -178,7 +186,8 @@ class ModelSelection:
         if lam is None or gamma is None:
             raise ConfigError("selection.m_study", "lam and gamma (in the config, the arguments or base_params)", {"lam": lam, "gamma": gamma})
         x, y, repetitions = _check_data(x, y, repetitions)
-        return feature_count_study(x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
+        with torch_threads(self.threads):
+            return feature_count_study(x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
 
     @staticmethod
     def _check_grid_keys(learner_name: str, cls: type, grid: Mapping[str, Any]) -> None:

@@ -84,9 +84,15 @@ def simplicity_key(learner_name: str, params: Mapping[str, Any], learner_cls: ty
 
     A learner class with a classmethod ``simplicity(params) -> tuple`` defines its own key;
     otherwise :data:`SIMPLICITY_RULES` (RLSC: larger lambda; RF-RLSC: larger lambda, then
-    smaller gamma; kNN: larger k; MLP: fewer layers, then fewer units; random forest: fewer
-    trees; RF-SVM: smaller C, then smaller gamma); unknown learners get ``()`` so the grid
-    order decides.
+    smaller gamma, then fewer features; kNN: larger k; MLP: fewer layers, then fewer units;
+    random forest: fewer trees; RF-SVM: smaller C, then smaller gamma, then fewer features);
+    unknown learners get ``()`` so the grid order decides. Remaining ties: the earliest
+    grid point.
+
+    Why larger k for kNN: every k stores the same reference set, so "smallest model" does
+    not apply; a larger k averages more neighbours, the smoother, lower-variance rule,
+    which is kNN's form of stronger regularization. (On saturated CV scores this picks the
+    largest k that still scores 1.0, where the paper reports k* of 1-2 for its own tie rule.)
 
     Example:
         >>> simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 0.1}) < simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 1.0})

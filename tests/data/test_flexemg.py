@@ -154,6 +154,7 @@ def test_any_length_when_n_samples_is_null(tmp_path):
         ("no_labelnames", "p.labelnames"),
         ("lsb_negative", "p.lsbmV"),
         ("no_lsb", "p.lsbmV"),
+        ("reps", "p.reps"),
     ],
 )
 def test_malformed_files_are_refused(tmp_path, case, field):
@@ -183,6 +184,7 @@ def test_malformed_files_are_refused(tmp_path, case, field):
         "no_labelnames": lambda: write_trial(path, p=fake_p(labelnames=None)),
         "lsb_negative": lambda: write_trial(path, p=fake_p(lsbmV=-LSB)),
         "no_lsb": lambda: write_trial(path, p=fake_p(lsbmV=None)),
+        "reps": lambda: write_trial(path, p=fake_p(reps=2)),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     writers[case]()

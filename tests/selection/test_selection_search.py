@@ -70,7 +70,7 @@ def test_a_learner_class_can_define_its_own_simplicity():
     assert set(SIMPLICITY_RULES) >= {"rlsc", "rf_rlsc", "knn", "mlp", "random_forest", "rf_svm", "lda"}
 
 
-def test_result_table_heatmap_and_curve():
+def test_result_table_heatmap_and_curve(tmp_path):
     grid = {"n_features": [500], "lam": [0.1, 1.0, 10.0], "gamma": [0.01, 0.1]}
     scores = {(500, lam, g): (lam * g, lam * g) for lam in grid["lam"] for g in grid["gamma"]}
     res = table("rf_rlsc", grid, scores)
@@ -80,6 +80,9 @@ def test_result_table_heatmap_and_curve():
     rows = res.to_rows()
     assert len(rows) == 6 and set(rows[0]) >= {"learner", "lam", "gamma", "n_features", "mean", "std", "score", "chosen", "fold_0", "fold_1"}
     assert sum(r["chosen"] for r in rows) == 1 and res.params == {"n_features": 500, "lam": 10.0, "gamma": 0.1}
+    res.to_csv(tmp_path / "grid.csv")
+    lines = (tmp_path / "grid.csv").read_text().splitlines()
+    assert len(lines) == 7 and lines[0].startswith("learner,method,n_features,lam,gamma,mean,std,score,chosen,fold_0")
     with pytest.raises(ValueError, match="other varying"):
         res.curve("lam")
     one = table("rlsc", {"lam": [0.1, 1.0]}, {(0.1,): (0.5,), (1.0,): (0.7,)})
