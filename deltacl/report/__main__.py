@@ -41,6 +41,17 @@ def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[
             if name not in figs:
                 sample = torch.load(sample_path, weights_only=True)
                 figs[name] = figures.kpca_figure(sample, kpca_gamma, sample.get("class_names"), f"subject {sample_path.stem}")
+    for run in results.runs:
+        for csv_path in sorted((run / "selection").glob("*.csv")):
+            rows = figures.read_csv(csv_path)
+            if not rows:
+                continue
+            if csv_path.stem.endswith("__m_study"):
+                figs[f"m_study_{csv_path.stem[: -len('__m_study')]}"] = figures.m_study_figure(rows, csv_path.stem)
+            else:
+                fig = figures.selection_figure(rows, csv_path.stem)
+                if fig is not None:
+                    figs[f"selection_{csv_path.stem}"] = fig
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(log_dir=str(out / "tensorboard"))
@@ -65,9 +76,38 @@ def prediction_times(summaries: list[dict]) -> dict[str, float]:
     return {k: sum(v) / len(v) for k, v in totals.items()}
 
 
+def hyperparameter_table(runs: list[Path]) -> list[dict]:
+    """Chosen values, mean +- std over the first days of each (learner, subject)."""
+    import json
+
+    import numpy as np
+
+    chosen: dict[tuple[str, str, str], list[float]] = {}
+    for run in runs:
+        for path in sorted((run / "selection").glob("*.json")):
+            record = json.loads(path.read_text())
+            for name, value in record["chosen"].items():
+                chosen.setdefault((record["learner"], record["subject"], name), []).append(float(value))
+    return [
+        {"learner": l, "subject": s, "parameter": p, "mean": float(np.mean(v)), "std": float(np.std(v)), "n_first_days": len(v)}
+        for (l, s, p), v in sorted(chosen.items())
+    ]
+
+
 def write_tables(results, out: Path) -> list[Path]:
     rows = comparisons(results.rows)
     written = []
+    hyper = hyperparameter_table(results.runs)
+    if hyper:
+        path = out / "hyperparameters.csv"
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(hyper[0]))
+            w.writeheader()
+            w.writerows(hyper)
+        md = ["| learner | subject | parameter | chosen (mean +- std over first days) | first days |", "| --- | --- | --- | --- | --- |"]
+        md += [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['mean']:.4g} +- {h['std']:.2g} | {h['n_first_days']} |" for h in hyper]
+        (out / "hyperparameters.md").write_text("\n".join(md) + "\n")
+        written += [path, out / "hyperparameters.md"]
     if rows:
         path = out / "statistics.csv"
         keys = ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]

@@ -136,3 +136,53 @@ def kpca_figure(sample: dict, gamma: float, class_names: list[str] | None, title
     fig.suptitle(f"{title} - Gaussian kernel PCA, gamma = {gamma}", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def read_csv(path) -> list[dict]:
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def selection_figure(rows: list[dict], title: str):
+    """The validation surface of a stored search: a heat map (2 varying parameters) or a curve (1)."""
+    from deltacl.loggers.tensorboard import selection_curve, selection_heatmap
+
+    keys = list(rows[0])
+    params = keys[keys.index("method") + 1 : keys.index("mean")]
+    varying = [k for k in params if len({r[k] for r in rows}) > 1]
+    chosen_row = next((r for r in rows if r["chosen"] == "True"), None)
+    chosen = {k: float(chosen_row[k]) for k in varying} if chosen_row else {}
+    if len(varying) == 2:
+        a = sorted({float(r[varying[0]]) for r in rows})
+        b = sorted({float(r[varying[1]]) for r in rows})
+        values = np.full((len(a), len(b)), np.nan)
+        for r in rows:
+            values[a.index(float(r[varying[0]])), b.index(float(r[varying[1]]))] = float(r["score"])
+        fig = selection_heatmap(a, b, values, varying, chosen)
+    elif len(varying) == 1:
+        pts = sorted((float(r[varying[0]]), float(r["score"])) for r in rows)
+        fig = selection_curve([p[0] for p in pts], [p[1] for p in pts], varying[0], chosen)
+    else:
+        return None
+    fig.axes[0].set_title(title, fontsize=9)
+    return fig
+
+
+def m_study_figure(rows: list[dict], title: str):
+    """CV accuracy vs the number of random features M, with the exact Gaussian kernel as bound."""
+    rf = sorted((int(float(r["n_features"])), float(r["mean"]), float(r["std"])) for r in rows if r["model"] == "rf_rlsc")
+    kernel = next((float(r["mean"]) for r in rows if r["model"] == "kernel_rlsc"), None)
+    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    m, mean, std = (np.array(v) for v in zip(*rf))
+    ax.errorbar(m, mean, yerr=std, fmt="o-", ms=3, capsize=2, label="RF-RLSC (CV mean +- std)")
+    if kernel is not None:
+        ax.axhline(kernel, color="black", ls="--", lw=0.8, label="exact Gaussian kernel")
+    ax.set_xscale("log")
+    ax.set_xlabel("M (random features)")
+    ax.set_ylabel("CV balanced accuracy")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
