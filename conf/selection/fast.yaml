@@ -17,7 +17,7 @@ grids:
     k: [1, 2, 3, 5, 9, 15, 25, 49]
   mlp:
     hidden_layers: [1, 2]
-    hidden_units: [25, 100]
+    units: [25, 100]
   random_forest:
     n_trees: {intspace: [1, 120, 8]}
   rlsc:

@@ -19,7 +19,7 @@ grids:
     k: {range: [1, 50]}                        # 1..49
   mlp:                                         # 9 combinations; ties: fewer layers, then fewer units
     hidden_layers: [1, 2, 3]
-    hidden_units: [25, 50, 100]
+    units: [25, 50, 100]
   random_forest:
     n_trees: {intspace: [1, 120, 50]}          # 50 values between 1 and 120
   rlsc:

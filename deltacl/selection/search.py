@@ -51,13 +51,14 @@ def _mlp_key(params: Mapping[str, Any]) -> tuple:
 
     Accepts either a list of layer widths (``hidden_sizes`` / ``hidden_layer_sizes`` /
     ``hidden``) or a layer count (``hidden_layers`` / ``n_layers`` / ``layers``) with one
-    width (``hidden_units`` / ``n_units`` / ``units`` / ``width``).
+    width (``units`` / ``hidden_units`` / ``n_units`` / ``width``). (``baselines.mlp.MLP``
+    defines its own ``simplicity`` with the same order, which takes precedence.)
     """
     for name in ("hidden_sizes", "hidden_layer_sizes", "hidden"):
         sizes = params.get(name)
         if isinstance(sizes, (list, tuple)):
             return (len(sizes), sum(float(s) for s in sizes), tuple(float(s) for s in sizes))
-    return (_num(params, "hidden_layers", "n_layers", "layers"), _num(params, "hidden_units", "n_units", "units", "width"))
+    return (_num(params, "hidden_layers", "n_layers", "layers"), _num(params, "units", "hidden_units", "n_units", "width"))
 
 
 #: ``{learner name: params -> key}``, smaller = simpler (stronger regularization / smaller model).
@@ -97,7 +98,7 @@ def simplicity_key(learner_name: str, params: Mapping[str, Any], learner_cls: ty
     Example:
         >>> simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 0.1}) < simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 1.0})
         True
-        >>> simplicity_key("mlp", {"hidden_layers": 1, "hidden_units": 100}) < simplicity_key("mlp", {"hidden_layers": 2, "hidden_units": 25})
+        >>> simplicity_key("mlp", {"hidden_layers": 1, "units": 100}) < simplicity_key("mlp", {"hidden_layers": 2, "units": 25})
         True
     """
     cls = learner_cls if learner_cls is not None else learner_class(learner_name)

@@ -7,7 +7,7 @@ import pytest
 import torch
 from sklearn.neighbors import KNeighborsClassifier
 
-from baseline_data import make_day, tensors
+from baseline_data import day, make_day, one_thread, tensors  # noqa: F401 (fixtures)
 from deltacl.baselines.knn import KNN
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
 
-from baseline_data import make_day, tensors
+from baseline_data import day, make_day, one_thread, tensors  # noqa: F401 (fixtures)
 from deltacl.baselines.lda import LDA
 
 

@@ -11,7 +11,7 @@ import io
 import pytest
 import torch
 
-from baseline_data import make_day, tensors
+from baseline_data import day, make_day, one_thread, tensors  # noqa: F401 (fixtures)
 from deltacl.baselines.mlp import MLP
 
 FAST = {"hidden_layers": 1, "units": 32, "lr": 0.01, "max_epochs": 40, "seed": 0}

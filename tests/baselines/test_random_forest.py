@@ -9,7 +9,7 @@ import pytest
 import torch
 from sklearn.ensemble import RandomForestClassifier
 
-from baseline_data import make_day, tensors
+from baseline_data import day, make_day, one_thread, tensors  # noqa: F401 (fixtures)
 from deltacl.baselines.random_forest import RandomForest
 
 

@@ -12,7 +12,7 @@ import pytest
 import torch
 from sklearn.svm import LinearSVC
 
-from baseline_data import make_day, tensors
+from baseline_data import day, make_day, one_thread, tensors  # noqa: F401 (fixtures)
 from deltacl.baselines.rf_svm import RFSVM, objective
 from deltacl.learners import RFRLSC
 

@@ -35,7 +35,7 @@ def test_paper_grids_are_exactly_spec_section_5():
     assert (sel.folds, sel.gap, sel.penalty) == (10, 3, 2.0)
     g = sel.grids
     assert g["knn"] == {"k": list(range(1, 50))}
-    assert grid_size(g["mlp"]) == 9 and g["mlp"] == {"hidden_layers": [1, 2, 3], "hidden_units": [25, 50, 100]}
+    assert grid_size(g["mlp"]) == 9 and g["mlp"] == {"hidden_layers": [1, 2, 3], "units": [25, 50, 100]}
     trees = g["random_forest"]["n_trees"]
     assert len(trees) == 50 and len(set(trees)) == 50 and trees[0] == 1 and trees[-1] == 120
     assert g["rlsc"] == {"lam": np.logspace(-4, 3, 50).tolist()}

@@ -51,11 +51,15 @@ def test_ties_go_to_the_simplest_model():
 
 
 def test_mlp_rule_prefers_fewer_layers_then_fewer_units():
-    combos = [{"hidden_layers": layers, "hidden_units": units} for layers in (3, 2, 1) for units in (100, 25, 50)]
-    ordered = sorted(combos, key=lambda p: simplicity_key("mlp", p))
-    assert [(p["hidden_layers"], p["hidden_units"]) for p in ordered] == [(1, 25), (1, 50), (1, 100), (2, 25), (2, 50), (2, 100), (3, 25), (3, 50), (3, 100)]
+    combos = [{"hidden_layers": layers, "units": units} for layers in (3, 2, 1) for units in (100, 25, 50)]
+    expected = [(1, 25), (1, 50), (1, 100), (2, 25), (2, 50), (2, 100), (3, 25), (3, 50), (3, 100)]
+    # through the registry (the MLP class's own `simplicity` hook when it has one) and the built-in rule
+    for key in (lambda p: simplicity_key("mlp", p), SIMPLICITY_RULES["mlp"]):
+        assert [(p["hidden_layers"], p["units"]) for p in sorted(combos, key=key)] == expected
     sizes = [[100], [25, 25], [50], [25], [25, 25, 25]]
-    assert sorted(sizes, key=lambda s: simplicity_key("mlp", {"hidden_sizes": s})) == [[25], [50], [100], [25, 25], [25, 25, 25]]
+    assert sorted(sizes, key=lambda s: SIMPLICITY_RULES["mlp"]({"hidden_sizes": s})) == [[25], [50], [100], [25, 25], [25, 25, 25]]
+    rows = [Row(p, (1.0,)) for p in combos]
+    assert rows[choose("mlp", rows)].params == {"hidden_layers": 1, "units": 25}
 
 
 def test_a_learner_class_can_define_its_own_simplicity():
