@@ -23,6 +23,7 @@ Example:
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import numpy as np
@@ -94,6 +95,15 @@ def export_forest(forest: Any) -> TreeArrays:
     }
 
 
+def plain(value: Any) -> Any:
+    """NumPy scalars as Python ``int`` / ``float`` (the hyperparameters are stored as JSON)."""
+    if isinstance(value, (str, bool)) or value is None:
+        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    return float(value)
+
+
 class RandomForest(Learner):
     """Random forest of ``n_trees`` CART trees (scikit-learn's ``RandomForestClassifier``).
 
@@ -125,7 +135,7 @@ class RandomForest(Learner):
         self.n_trees = int(n_trees)
         self.max_depth = None if max_depth is None else int(max_depth)
         self.min_samples_leaf = int(min_samples_leaf)
-        self.max_features = max_features
+        self.max_features = plain(max_features)
         self.bootstrap = bool(bootstrap)
         self.criterion = str(criterion)
         self.seed = int(seed)

@@ -110,7 +110,6 @@ def run_study(
     subjects = dataset.subjects()
     timings: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
     hparams: dict = {}
-    selected: dict[str, dict[str, dict]] = defaultdict(dict)
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
     for subject in subjects:
@@ -144,8 +143,7 @@ def run_study(
             first_day = group.orders[0][0]
             params = {}
             if config.selection is not None:
-                params, record = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
-                selected[subject][str(first_day)] = record
+                params, _ = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
             factory = lambda: make_learner(**params)  # noqa: E731 - bound per group
             meta["row"]["hyperparameters"] = json.dumps(factory().hyperparameters(), sort_keys=True)
             results = scenario.run_orders(experiences, group.orders, setting, factory, meta)
