@@ -13,10 +13,10 @@ The solver is a full-batch Newton method on the generalized Hessian
 ``I + 2C Z_A^T Z_A`` (``A`` = samples inside the margin; Keerthi & DeCoste 2005) with an
 Armijo backtracking line search, all classes at once; it stops when every class's gradient
 norm is below ``tol`` times its norm at ``w = 0`` (default ``1e-10``; a ``RuntimeWarning``
-if ``fit`` runs out of ``max_iter``). Moderate ``C`` takes 5-10 iterations; ``C >= 1e3`` with a
-large ``gamma`` (nearly interpolating features) takes 50-100, as the margin set settles. The Newton system is
-solved in the primal (``(M+1) x (M+1)``) or, when there are fewer samples than features,
-in the dual by Woodbury (``n x n``). Deterministic; no random state besides the feature draw.
+if it stops short). Small ``C`` takes 1-2 iterations, moderate ``C`` 5-10, ``C = 1e4`` 15-25
+on 400 windows (up to ~100 on harder data, as the margin set settles). The Newton system is
+``(M+1) x (M+1)``, or, with fewer samples than features, ``n x n`` through the Woodbury
+identity. Deterministic; no random state besides the feature draw.
 
 ``update`` is a warm start (``update_rule = "warm_start"``): it continues the optimization
 from the current weights on the new data only (a new class starts from a zero column).
@@ -37,7 +37,7 @@ Example:
 from __future__ import annotations
 
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -76,15 +76,24 @@ def newton_direction(z: torch.Tensor, grad: torch.Tensor, active: torch.Tensor, 
     return -(grad - z.T @ u.T)
 
 
-def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, anchor: torch.Tensor, c: float, max_iter: int, tol: float) -> tuple[torch.Tensor, int, bool]:
-    """Newton iterations from ``w: (p, k)``: the weights, the iterations run, and whether they converged."""
+class Solution(NamedTuple):
+    """What :func:`train_squared_hinge` returns."""
+
+    weights: torch.Tensor  # (p, k)
+    n_iter: int
+    converged: bool  # every class reached tol
+    residual: float  # largest gradient norm relative to its norm at w = 0
+
+
+def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, anchor: torch.Tensor, c: float, max_iter: int, tol: float) -> Solution:
+    """Newton iterations from ``w: (p, k)`` until every class's relative gradient norm is ``<= tol``."""
     scale = objective(z, t, torch.zeros_like(w), anchor, c)[1].norm(dim=0).clamp(min=1e-300)
     value, grad, active = objective(z, t, w, anchor, c)
-    for it in range(max_iter + 1):
-        todo = grad.norm(dim=0) > tol * scale
-        if not bool(todo.any()):
-            return w, it, True
-        if it == max_iter:
+    it = 0
+    while True:
+        relative = grad.norm(dim=0) / scale
+        todo = relative > tol
+        if not bool(todo.any()) or it == max_iter:
             break
         step = newton_direction(z, grad, active, c) * todo.to(w.dtype)
         slope = (grad * step).sum(dim=0)
@@ -96,9 +105,10 @@ def train_squared_hinge(z: torch.Tensor, t: torch.Tensor, w: torch.Tensor, ancho
                 break
             alpha = torch.where(accepted, alpha, alpha / 2)
         else:  # no decrease left at rounding level: stop where we are
-            return w, it, True
+            break
         w, value, grad, active = w + alpha * step, new_value, new_grad, new_active
-    return w, max_iter, False
+        it += 1
+    return Solution(w, it, not bool(todo.any()), float(relative.max()))
 
 
 class RFSVM(Learner):
@@ -180,10 +190,16 @@ class RFSVM(Learner):
         cols = columns(self.classes, y)
         targets = -torch.ones(y.shape[0], self.classes.shape[0], dtype=F64)
         targets[torch.arange(y.shape[0]), cols] = 1.0
-        weights, self.n_iter, self.converged = train_squared_hinge(self.transform(x), targets, start, anchor, self.C, max_iter, self.tol)
-        if not self.converged and max_iter > 0 and max_iter == self.max_iter:
-            warnings.warn(f"RFSVM: Newton did not reach tol={self.tol:g} in {max_iter} iterations (C={self.C:g}, gamma={self.gamma:g}); raise max_iter", RuntimeWarning, stacklevel=3)
-        self._set_weights(weights)
+        solution = train_squared_hinge(self.transform(x), targets, start, anchor, self.C, max_iter, self.tol)
+        self.n_iter, self.converged = solution.n_iter, solution.converged
+        if not solution.converged and max_iter == self.max_iter:  # not a deliberately truncated update
+            warnings.warn(
+                f"RFSVM: Newton did not reach tol={self.tol:g} (relative gradient norm {solution.residual:.1e} after "
+                f"{solution.n_iter} of max_iter={max_iter} iterations; C={self.C:g}, gamma={self.gamma:g})",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        self._set_weights(solution.weights)
 
     def _set_weights(self, weights: torch.Tensor) -> None:
         self.weights = weights

@@ -22,13 +22,20 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
 
   and the learner sets ``W += gain (e_y - W^T x)^T``. Every ``capacity`` samples (and on any
   read of the factor) the buffer is *folded*: ``R0 <- chol(s * (A0 + U^T U))`` with one
-  ``(j, m)`` Gram product and one LAPACK Cholesky, and the Gram kept for the next fold.
-  Cost at m = 500, j <= 64: median ~2 triangular solves per sample instead of ~5 passes over
-  the full ``(m, m)`` matrix; one fold (~1.5 ms) per ``capacity`` samples.
-  Numerics: nothing accumulates across folds — each fold re-factors the exactly summed Gram,
-  which is how batch RLSC forms it, and ``K`` only lives ``capacity`` samples, each step a
-  Sherman-Morrison downdate whose denominator is ``>= 1``. ``s`` is folded away before it
-  can underflow (``beta^j`` below ``1e-30``).
+  ``(j, m)`` Gram product (upper triangle) and one LAPACK Cholesky, and the Gram kept for the
+  next fold. Cost at m = 500 (2 cores): ~2 triangular solves (~40 us) + O(m j) per sample, so
+  ``RFRLSC.learn_one`` takes ~180 us median against ~700 us for :func:`rank_one_update`
+  (~5 passes over the full ``(m, m)`` matrix); one fold (~1.1 ms: the Cholesky ~0.8 ms, plus
+  the weight refresh) every ``capacity`` samples, which sets the p99 when ``capacity <= 100``.
+  Numerics: nothing accumulates across folds — each fold re-factors the exactly summed Gram
+  (summed as batch RLSC sums it), and ``K`` lives at most ``capacity`` samples, each step a
+  Sherman-Morrison downdate whose denominator ``delta`` is ``>= 1``. The one weak spot of the
+  product form is cancellation in ``h - K^T K u`` when the buffered information dominates
+  ``A0`` (relative error ~ eps * |h| / |q|, e.g. learning from ``R0 = sqrt(lambda) I`` with a
+  tiny lambda, or strong forgetting): the buffer is folded early once ``|h| / |q|`` exceeds
+  ``max_growth = 1e4``, redone from a fresh ``R0`` should ``delta`` ever come out ``< 1``, and
+  folded before ``s`` gets below ``1e-30``. :class:`DeferredFactor` is TorchScript-compatible
+  (:func:`script_deferred_factor`).
 * :func:`rank_one_update` — one sample applied to ``R`` itself, ``O(m^2)``, loop-free.
   With ``p = R^{-T} x`` we have ``A' = R^T (I + p p^T) R``. The Cholesky factor of
   ``I + p p^T`` is semiseparable, ``L = diag(d) + strictly_lower(p beta^T)``, with
@@ -68,12 +75,6 @@ from __future__ import annotations
 import math
 
 import torch
-
-#: fold the deferred buffer before the accumulated forgetting scale gets this small.
-_MIN_SCALE = 1e-30
-#: fold the deferred buffer early once ``|A0^{-1} u| / |(A0 + U^T U)^{-1} u|`` exceeds this.
-_MAX_GROWTH = 1e4
-
 
 def rank_one_update(
     r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, buffers: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -242,24 +243,20 @@ class DeferredFactor:
         self.capacity = int(capacity)
         self.samples = torch.empty(self.capacity, m, dtype=r0.dtype)  # U: (J, m), rows x / sqrt(s_i)
         self.correction = torch.empty(self.capacity, m, dtype=r0.dtype)  # K: (J, m)
-        self.count = 0
+        self.count = 0  # j, samples not yet folded into r0
         self.scale = 1.0  # s
         self.stale = False  # the buffer grew too large relative to A0: fold now
+        self.min_scale = 1e-30  # fold before the accumulated forgetting s gets this small
+        self.max_growth = 1e4  # fold once |A0^{-1} u| / |(A0 + U^T U)^{-1} u| exceeds this
 
-    @property
     def full(self) -> bool:
         """Whether the caller should fold: ``capacity`` samples held, or :attr:`stale`."""
         return self.count >= self.capacity or self.stale
 
-    @property
-    def pending(self) -> int:
-        """Samples not yet folded into ``r0``."""
-        return self.count
-
     def forget(self, beta: float) -> None:
         """``A <- beta A`` (O(1): only the scale changes)."""
         if beta != 1.0:
-            if self.scale * beta < _MIN_SCALE:
+            if self.scale * beta < self.min_scale:
                 self.fold()
             self.scale *= beta
 
@@ -268,43 +265,55 @@ class DeferredFactor:
 
         ``x: (m,)`` float64. Folds first when the buffer is full.
         """
-        if self.full or self.scale * beta < _MIN_SCALE:
+        if self.full() or self.scale * beta < self.min_scale:
             self.fold()
-        scale = self.scale * beta
+        q, delta, root = self._gain(x, beta)
+        if self.count > 0 and delta < 1.0 - 1e-8:
+            # delta >= 1 in exact arithmetic: rounding broke the product form, restart from a fresh R0
+            self.fold()
+            q, delta, root = self._gain(x, beta)
         j = self.count
-        root = math.sqrt(scale)
+        torch.mul(q, 1.0 / math.sqrt(delta), out=self.correction[j])
+        self.count = j + 1
+        self.scale *= beta
+        return q.mul_(1.0 / (delta * root))
+
+    def _gain(self, x: torch.Tensor, beta: float) -> tuple[torch.Tensor, float, float]:
+        """Writes ``u`` into the next row of ``U`` (not yet counted); ``(q (m,), delta, sqrt(s'))``.
+
+        Sets :attr:`stale` when the buffer dominates ``A0`` (the cancellation in ``q`` is
+        ~ eps * growth). Raises before any state changes when ``x`` is not finite.
+        """
+        j = self.count
+        root = math.sqrt(self.scale * beta)
         u = self.samples[j]
         torch.mul(x, 1.0 / root, out=u)
         q, h = woodbury_solve(self.r0, self.correction[:j], u)
         delta = 1.0 + float(torch.dot(u, q))
         if not math.isfinite(delta):
             raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")
-        if j:
-            if delta < 1.0:  # >= 1 in exact arithmetic: rounding broke the product form; restart from a fresh R0
-                self.fold()
-                return self.push(x, beta)
-            # fold early once the buffer dominates A0 (the cancellation in q is ~ eps * growth)
-            self.stale = float(torch.dot(h, h)) > _MAX_GROWTH**2 * float(torch.dot(q, q))
-        torch.mul(q, 1.0 / math.sqrt(delta), out=self.correction[j])
-        self.count = j + 1
-        self.scale = scale
-        return q.mul_(1.0 / (delta * root))
+        if j > 0:
+            self.stale = float(torch.dot(h, h)) > self.max_growth * self.max_growth * float(torch.dot(q, q))
+        return q, delta, root
 
     def factor(self) -> torch.Tensor:
         """Upper factor ``(m, m)`` of the current ``A`` (folds the buffer if needed)."""
-        if self.count:
-            self.fold()
-        elif self.scale != 1.0:  # only forgotten: chol(s A0) = sqrt(s) R0
+        if self.count > 0:
+            return self.fold()
+        if self.scale != 1.0:  # only forgotten: chol(s A0) = sqrt(s) R0
             self.r0 = self.r0 * math.sqrt(self.scale)
-            if self.gram is not None:
-                self.gram.mul_(self.scale)
+            gram = self.gram
+            if gram is not None:
+                gram.mul_(self.scale)
             self.scale = 1.0
         return self.r0
 
     def fold(self) -> torch.Tensor:
         """``R0 <- chol(s (A0 + U^T U))``; empties the buffer. Returns the new ``R0``."""
-        gram = self.gram if self.gram is not None else gram_upper(self.r0)
-        if self.count:
+        gram = self.gram
+        if gram is None:
+            gram = gram_upper(self.r0)
+        if self.count > 0:
             add_gram_upper(gram, self.samples[: self.count])
         if self.scale != 1.0:
             gram.mul_(self.scale)
@@ -314,3 +323,12 @@ class DeferredFactor:
         self.scale = 1.0
         self.stale = False
         return self.r0
+
+
+def script_deferred_factor() -> type:
+    """Compile :class:`DeferredFactor` with TorchScript (for the device); returns the class.
+
+    Called here so that the names its methods use resolve in this module. Afterwards
+    TorchScript functions and modules may construct and use ``DeferredFactor``.
+    """
+    return torch.jit.script(DeferredFactor)

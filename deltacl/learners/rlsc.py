@@ -180,7 +180,7 @@ class RLSC(Learner):
         self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
         self.weights[:, column].add_(gain)
         self.n_seen += 1
-        if deferred.full:
+        if deferred.full():
             self._fold()
 
     def _column(self, y: int) -> int:
@@ -214,7 +214,7 @@ class RLSC(Learner):
         deferred = self.__dict__.get("_deferred")
         if deferred is None:
             return None
-        if deferred.pending or deferred.scale != 1.0:
+        if deferred.count or deferred.scale != 1.0:
             self._fold()
         return deferred.r0
 

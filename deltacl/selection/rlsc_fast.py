@@ -115,21 +115,22 @@ def balanced_accuracies(preds: torch.Tensor, target: torch.Tensor) -> torch.Tens
     return (hits / members.sum(0)).mean(dim=1)
 
 
-def fold_accuracies(phi: torch.Tensor, y: torch.Tensor, folds: Sequence[Fold], lams: torch.Tensor, side: str = "auto", gram: torch.Tensor | None = None) -> np.ndarray:
+def fold_accuracies(phi: torch.Tensor | None, y: torch.Tensor, folds: Sequence[Fold], lams: torch.Tensor, side: str = "auto", gram: torch.Tensor | None = None) -> np.ndarray:
     """``(L, K)`` balanced accuracy of ridge on features ``phi: (n, m)`` for every lambda and fold.
 
-    ``gram``: ``(n, n)`` kernel to use on the dual side instead of ``phi phi^T`` (the exact
-    Gaussian kernel for kernel RLSC; ``phi`` is then unused).
+    ``gram``: an ``(n, n)`` kernel to use instead of features (the exact Gaussian kernel for
+    kernel RLSC; ``phi`` is then ``None`` and every fold is solved on the dual side).
     """
     if side not in SIDES:
         raise ValueError(f"rlsc_fast: side must be one of {SIDES}, got {side!r}")
-    m = phi.shape[1] if phi is not None else None
+    if (phi is None) == (gram is None):
+        raise ValueError("rlsc_fast: pass exactly one of phi (features) and gram (a kernel)")
     out = np.empty((lams.shape[0], len(folds)))
     for k, (train, val) in enumerate(folds):
-        dual = gram is not None or side == "dual" or (side == "auto" and train.shape[0] < m)
+        dual = phi is None or side == "dual" or (side == "auto" and train.shape[0] < phi.shape[1])
         if dual:
             if gram is None:
-                gram = phi @ phi.T  # once, sliced by every fold
+                gram = phi @ phi.T  # once, then sliced by every fold
             spectrum = dual_spectrum(gram[train][:, train], gram[val][:, train], y[train])
         else:
             spectrum = primal_spectrum(phi[train], phi[val], y[train])

@@ -14,6 +14,7 @@ from deltacl.learners.cholesky import (
     gram_upper,
     rank_k_update,
     rank_one_update,
+    script_deferred_factor,
     solve,
     solve_vector,
     woodbury_solve,
@@ -113,9 +114,9 @@ def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps
         a = beta * a + torch.outer(xi, xi)
         gain = lazy.push(xi, beta)
         assert (gain - torch.linalg.solve(a, xi)).abs().max() <= TOL
-        assert lazy.pending <= capacity
+        assert lazy.count <= capacity
     factor = lazy.factor()
-    assert lazy.pending == 0 and lazy.scale == 1.0
+    assert lazy.count == 0 and lazy.scale == 1.0
     assert (factor - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
     assert lower_is_zero(factor)
 
@@ -146,7 +147,7 @@ def test_deferred_factor_rejects_non_finite_without_changing_state() -> None:
     bad = torch.tensor([1.0, float("nan"), 0.0, 0.0], dtype=F64)
     with pytest.raises(ValueError, match="non-finite"):
         lazy.push(bad, 0.5)
-    assert lazy.pending == 1 and lazy.scale == pytest.approx(0.9)
+    assert lazy.count == 1 and lazy.scale == pytest.approx(0.9)
     with pytest.raises(ValueError, match="capacity"):
         DeferredFactor(r, capacity=0)
 
@@ -186,3 +187,23 @@ def test_kernels_are_torchscript_compatible() -> None:
     r1, g1 = torch.jit.script(rank_one_update)(r, x[0], 0.8, None)
     r2, g2 = rank_one_update(r, x[0], 0.8)
     assert torch.allclose(r1, r2, atol=1e-12, rtol=0) and torch.allclose(g1, g2, atol=1e-12, rtol=0)
+
+
+def test_deferred_factor_is_torchscript_compatible() -> None:
+    script_deferred_factor()
+
+    @torch.jit.script
+    def stream(r0: torch.Tensor, xs: torch.Tensor, beta: float) -> tuple[torch.Tensor, torch.Tensor]:
+        lazy = DeferredFactor(r0, 3, None)
+        gain = torch.empty(0, dtype=r0.dtype)
+        for i in range(xs.shape[0]):
+            gain = lazy.push(xs[i], beta)
+        return lazy.factor(), gain
+
+    a, r = spd_factor(6, 7)
+    x = samples(8, 6, 7)
+    factor, gain = stream(r, x, 0.9)
+    for xi in x:
+        a = 0.9 * a + torch.outer(xi, xi)
+    assert (factor - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
+    assert (gain - torch.linalg.solve(a, x[-1])).abs().max() <= TOL

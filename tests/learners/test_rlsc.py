@@ -227,9 +227,9 @@ def test_as_module_scripts_and_gives_the_same_scores(kind: str) -> None:
 def test_factor_read_folds_and_assignment_replaces_the_state() -> None:
     model, x, y = fitted()
     model.learn_one(x[20], int(y[20]))
-    assert model._deferred.pending == 1
+    assert model._deferred.count == 1
     r = model.factor
-    assert model._deferred.pending == 0
+    assert model._deferred.count == 0
     assert torch.equal(torch.tril(r, -1), torch.zeros_like(r))
     model.factor = r.clone()
     assert torch.equal(model.factor, r)
