@@ -20,12 +20,13 @@ identity. Deterministic; no random state besides the feature draw.
 
 ``update`` is a warm start (``update_rule = "warm_start"``): it continues the optimization
 from the current weights on the new data only (a new class starts from a zero column).
-This is NOT equal to fitting on everything seen. With the default ``anchor="zero"`` the
-objective is the new data's own, strictly convex, so a converged update equals fitting on
-the new data alone: the old weights only decide where the solver starts (and how many
-steps it takes). Two settings keep more of the old model: ``update_max_iter`` truncates the
-update's optimization, and ``anchor="previous"`` regularizes toward the old weights
-(``a = W_old``: biased regularization, as in adaptive SVMs, Yang et al. 2007).
+This is NOT equal to fitting on everything seen. With ``anchor="zero"`` the objective is
+the new data's own, strictly convex, so a converged update equals fitting on the new data
+alone: the old weights only decide where the solver starts (and how many steps it takes) —
+the model forgets. The default, ``anchor="previous"``, regularizes the update toward the
+old weights instead (``a = W_old``: biased regularization, as in adaptive SVMs, Yang et al.
+2007), so the old days are remembered through the anchor; ``update_max_iter`` truncates the
+update's optimization.
 
 Example:
     >>> x = torch.rand(60, 4, dtype=torch.float64); y = (x.sum(1) > 2).long()
@@ -122,8 +123,8 @@ class RFSVM(Learner):
         intercept_scaling: the constant feature ``s`` (scikit-learn's ``intercept_scaling``).
         max_iter, tol: Newton iterations and relative gradient-norm tolerance of ``fit``.
         update_max_iter: Newton iterations of ``update``; ``None`` = ``max_iter`` (converged).
-        anchor: ``"zero"`` (plain warm start) or ``"previous"`` (``update`` regularizes
-            toward the current weights).
+        anchor: ``"previous"`` (default: ``update`` regularizes toward the current weights)
+            or ``"zero"`` (plain warm start, which forgets once converged).
 
     Shapes: ``fit(x: (n, d), y: (n,))``, ``scores(x: (m, d)) -> (m, c)`` float64 decision values.
     """
@@ -141,7 +142,7 @@ class RFSVM(Learner):
         max_iter: int = 200,
         tol: float = 1e-10,
         update_max_iter: int | None = None,
-        anchor: str = "zero",
+        anchor: str = "previous",
     ) -> None:
         super().__init__()
         if not C > 0 or not gamma > 0 or not intercept_scaling > 0:

@@ -53,7 +53,7 @@ def test_warm_start_starts_from_the_previous_weights(day):
         cold = RFSVM(C=10.0, n_features=200, seed=0, max_iter=1).fit(x2, y2)
     assert not torch.allclose(one.weights, cold.weights, atol=1e-6)
     # converged, the objective is the new data's alone: the start point is forgotten (not exact)
-    warm = RFSVM(C=10.0, n_features=200, seed=0).fit(x, y).update(x2, y2)
+    warm = RFSVM(C=10.0, n_features=200, seed=0, anchor="zero").fit(x, y).update(x2, y2)
     alone = RFSVM(C=10.0, n_features=200, seed=0).fit(x2, y2)
     assert torch.allclose(warm.weights, alone.weights, atol=1e-7)
     union = RFSVM(C=10.0, n_features=200, seed=0).fit(torch.cat([x, x2]), torch.cat([y, y2]))
