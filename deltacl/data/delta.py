@@ -154,6 +154,37 @@ class DeltaDataset:
         )
 
 
+#: What h5py raises on a damaged file: it has no single error type (corrupt metadata gives
+#: OSError, RuntimeError, KeyError or ValueError; a corrupt size, MemoryError or OverflowError).
+H5_ERRORS: tuple[type[BaseException], ...] = (OSError, RuntimeError, KeyError, ValueError, TypeError, MemoryError, OverflowError)
+#: A filtered (compressed) HDF5 dataset may claim at most this many times the file's size.
+MAX_COMPRESSION = 1000
+
+
+def read_h5_dataset(path: Path, node, field: str) -> np.ndarray:
+    """The array of one HDF5 dataset, as a :class:`DataFormatError` when the file is damaged.
+
+    The size the dataset claims is checked against the file before anything is allocated: an
+    unfiltered dataset must fit in the file, a compressed one in ``MAX_COMPRESSION`` times it
+    (a corrupt dataspace can claim terabytes).
+    """
+    try:
+        shape, itemsize = tuple(int(n) for n in node.shape), int(node.dtype.itemsize)
+        filtered = node.id.get_create_plist().get_nfilters() > 0
+    except H5_ERRORS as exc:
+        raise DataFormatError(path, field, "a readable dataset", f"corrupt metadata ({type(exc).__name__}: {exc})") from None
+    nbytes = itemsize
+    for n in shape:
+        nbytes *= n  # Python ints: no overflow
+    size = Path(path).stat().st_size
+    if nbytes > size * (MAX_COMPRESSION if filtered else 1):
+        raise DataFormatError(path, field, f"a dataset the file can hold ({size} bytes{', compressed' if filtered else ''})", f"shape {shape} of {nbytes} bytes (corrupt file?)")
+    try:
+        return np.asarray(node[()])
+    except H5_ERRORS as exc:
+        raise DataFormatError(path, field, "a readable dataset", f"corrupt data ({type(exc).__name__}: {exc})") from None
+
+
 def read_delta_matrix(path: Path, n_channels: int) -> np.ndarray:
     """Read and check the ``(n, n_channels + 1)`` matrix of one DELTA file."""
     import h5py
@@ -162,25 +193,27 @@ def read_delta_matrix(path: Path, n_channels: int) -> np.ndarray:
         raise DataFormatError(path, "file", "an existing HDF5 file in the DELTA layout", "no such file")
     try:
         handle = h5py.File(path, "r")
-    except OSError as exc:
+    except H5_ERRORS as exc:
         raise DataFormatError(path, "file", "a readable HDF5 file", f"unreadable ({exc})") from None
+    name = path.stem
     with handle as f:
-        name = path.stem
-        if name not in f:
-            raise DataFormatError(path, name, f"a dataset named {name!r} (like the file stem)", f"datasets {sorted(f.keys())}")
-        node = f[name]
+        try:
+            found = name in f
+            node = f[name] if found else None
+            keys = sorted(str(k) for k in f.keys()) if not found else []
+        except H5_ERRORS as exc:
+            raise DataFormatError(path, name, f"a readable dataset named {name!r}", f"corrupt file structure ({type(exc).__name__}: {exc})") from None
+        if not found:
+            raise DataFormatError(path, name, f"a dataset named {name!r} (like the file stem)", f"datasets {keys}")
         if not isinstance(node, h5py.Dataset):
             raise DataFormatError(path, name, "an HDF5 dataset", type(node).__name__)
-        try:
-            matrix = node[()]
-        except OSError as exc:
-            raise DataFormatError(path, name, "a readable dataset", f"corrupt data ({exc})") from None
+        matrix = read_h5_dataset(path, node, name)
     want = n_channels + 1
     if matrix.ndim != 2 or matrix.shape[1] != want:
         hint = " (it looks transposed, as MATLAB writes column-major)" if matrix.ndim == 2 and matrix.shape[0] == want else ""
         raise DataFormatError(path, name, f"a (samples, {want}) matrix: {n_channels} EMG columns then the label column{hint}", tuple(matrix.shape))
-    if not np.issubdtype(matrix.dtype, np.number):
-        raise DataFormatError(path, name, "numeric values", matrix.dtype)
+    if matrix.dtype == bool or not np.issubdtype(matrix.dtype, np.number) or np.iscomplexobj(matrix):
+        raise DataFormatError(path, name, "real numeric values", matrix.dtype)
     if matrix.shape[0] == 0:
         raise DataFormatError(path, name, "at least one row", 0)
     finite = np.isfinite(matrix)

@@ -27,35 +27,36 @@ def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[
     written: list[Path] = []
     figs = {}
     per_day = results.per_day_rows()
-    figs["accuracy_per_day"] = figures.per_day_boxplots(per_day, results.learners(), results.settings())
+    # figures are built lazily (name -> function) so that each one is closed before the next
+    figs["accuracy_per_day"] = lambda: figures.per_day_boxplots(per_day, results.learners(), results.settings())
     if {"rf_rlsc", "rlsc"} <= set(results.learners()):
         diffs = figures.paired_difference(per_day, "rf_rlsc", "rlsc")
         if diffs:
-            figs["rf_rlsc_minus_rlsc"] = figures.difference_figure(diffs, "rf_rlsc", "rlsc")
+            figs["rf_rlsc_minus_rlsc"] = lambda: figures.difference_figure(diffs, "rf_rlsc", "rlsc")
     times = prediction_times(results.summaries)
     if times:
-        figs["prediction_time"] = figures.prediction_time_figure(times)
+        figs["prediction_time"] = lambda: figures.prediction_time_figure(times)
     for run in results.runs:
         for sample_path in sorted((run / "kpca").glob("*.pt")):
             name = f"kpca_{sample_path.stem}"
             if name not in figs:
-                sample = torch.load(sample_path, weights_only=True)
-                figs[name] = figures.kpca_figure(sample, kpca_gamma, sample.get("class_names"), f"subject {sample_path.stem}")
+                figs[name] = lambda p=sample_path: kpca(p, kpca_gamma)
     for run in results.runs:
         for csv_path in sorted((run / "selection").glob("*.csv")):
             rows = figures.read_csv(csv_path)
             if not rows:
                 continue
             if csv_path.stem.endswith("__m_study"):
-                figs[f"m_study_{csv_path.stem[: -len('__m_study')]}"] = figures.m_study_figure(rows, csv_path.stem)
+                figs[f"m_study_{csv_path.stem[: -len('__m_study')]}"] = lambda r=rows, t=csv_path.stem: figures.m_study_figure(r, t)
             else:
-                fig = figures.selection_figure(rows, csv_path.stem)
-                if fig is not None:
-                    figs[f"selection_{csv_path.stem}"] = fig
+                figs[f"selection_{csv_path.stem}"] = lambda r=rows, t=csv_path.stem: figures.selection_figure(r, t)
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(log_dir=str(out / "tensorboard"))
-    for name, fig in figs.items():
+    for name, build in figs.items():
+        fig = build()
+        if fig is None:  # e.g. a search with nothing varying
+            continue
         path = out / f"{name}.png"
         fig.savefig(path, dpi=130)
         writer.add_figure(f"report/{name}", fig, close=True)
@@ -63,6 +64,11 @@ def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[
     writer.close()
     written += write_tables(results, out)
     return written
+
+
+def kpca(sample_path: Path, gamma: float):
+    sample = torch.load(sample_path, weights_only=True)
+    return figures.kpca_figure(sample, gamma, sample.get("class_names"), f"subject {sample_path.stem}")
 
 
 def prediction_times(summaries: list[dict]) -> dict[str, float]:
