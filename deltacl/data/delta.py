@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from deltacl.data.recording import Recording
-from deltacl.errors import DataFormatError
+from deltacl.errors import ConfigError, DataFormatError
 
 #: The seven DELTA classes, in label order.
 DELTA_CLASSES: tuple[str, ...] = (
@@ -100,10 +100,14 @@ class DeltaDataset:
         days: Sequence[int] | None = None,
     ) -> None:
         self.root = Path(root)
-        self.n_channels = int(n_channels)
-        self.n_repetitions = int(n_repetitions)
-        self.fs = float(fs)
-        self.powerline = float(powerline)
+        self.n_channels = _config_int("n_channels", n_channels, "the number of EMG columns (64 for DELTA)")
+        self.n_repetitions = _config_int("n_repetitions", n_repetitions, "the repetitions per class block (10 for DELTA)")
+        self.fs = _config_hz("fs", fs, "a sampling rate > 0 Hz (DELTA files do not store it: 2000 for DELTA)")
+        self.powerline = _config_hz("powerline", powerline, "a mains frequency > 0 Hz (DELTA files do not store it: 50 for DELTA)")
+        if not self.powerline < self.fs / 2:
+            raise ConfigError("dataset.powerline", f"a mains frequency below fs/2 = {self.fs / 2} Hz", powerline)
+        if isinstance(class_names, str) or not class_names or not all(isinstance(c, str) for c in class_names):
+            raise ConfigError("dataset.class_names", "a non-empty list of class names", class_names)
         self.class_names = tuple(class_names)
         self._subjects = list(subjects) if subjects is not None else None
         self._days = list(days) if days is not None else None
@@ -222,6 +226,22 @@ def read_delta_matrix(path: Path, n_channels: int) -> np.ndarray:
         what = "label column" if col == n_channels else f"EMG channel {col}"
         raise DataFormatError(path, name, "finite values (no NaN/Inf)", f"a non-finite value at row {row}, {what}")
     return matrix
+
+
+def _config_int(key: str, value: object, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ConfigError(f"dataset.{key}", f"an integer >= 1: {what}", value)
+    return int(value)
+
+
+def _config_hz(key: str, value: object, what: str) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"dataset.{key}", what, value) from None
+    if isinstance(value, bool) or not np.isfinite(number) or number <= 0:
+        raise ConfigError(f"dataset.{key}", what, value)
+    return number
 
 
 def clip_starts(labels: torch.Tensor, repetitions: torch.Tensor) -> tuple[int, ...]:

@@ -123,21 +123,25 @@ def _read_h5(path: Path) -> dict[str, Any]:
     """Every dataset (by name) and file attribute of an HDF5 file; datasets win over attributes."""
     import h5py
 
+    from deltacl.data.delta import H5_ERRORS, read_h5_dataset
+
     try:
         handle = h5py.File(path, "r")
-    except OSError as exc:
+    except H5_ERRORS as exc:
         raise DataFormatError(path, "file", "a readable HDF5 file", f"unreadable ({exc})") from None
     fields: dict[str, Any] = {}
     with handle as f:
-        for key, value in f.attrs.items():
-            fields[key] = value
-        for key, node in f.items():
-            if not isinstance(node, h5py.Dataset):
-                continue
-            try:
-                fields[key] = node[()]
-            except (OSError, TypeError, ValueError) as exc:
-                raise DataFormatError(path, key, "a readable dataset", f"unreadable ({exc})") from None
+        key = "file"
+        try:  # a damaged file fails anywhere in here, with any of H5_ERRORS
+            for key in list(f.attrs.keys()):
+                fields[str(key)] = f.attrs[key]
+            key = "file"
+            nodes = list(f.items())
+        except H5_ERRORS as exc:
+            raise DataFormatError(path, str(key), "a readable HDF5 file" if key == "file" else "a readable attribute", f"corrupt ({type(exc).__name__}: {exc})") from None
+        for key, node in nodes:
+            if isinstance(node, h5py.Dataset):
+                fields[str(key)] = read_h5_dataset(path, node, str(key))
     return fields
 
 
@@ -247,7 +251,17 @@ def read_day_file(path: str | os.PathLike) -> DayFile:
     fs = _number(path, "fs", fields["fs"])
     powerline = _number(path, "powerline", fields["powerline"])
     n_classes = int(labels.max()) + 1
-    names = _strings(path, "class_names", fields["class_names"]) if "class_names" in fields else tuple(f"c{i}" for i in range(n_classes))
+    if "class_names" in fields:
+        names = _strings(path, "class_names", fields["class_names"])
+    else:  # the classes are the labels 0..max: every one must have samples (and max cannot be huge)
+        present = np.unique(labels[labels != UNLABELED])
+        if len(present) != n_classes:
+            absent = int(np.flatnonzero(present != np.arange(len(present)))[0]) if (present != np.arange(len(present))).any() else len(present)
+            raise DataFormatError(
+                path, "labels", "class indices 0..c-1 that all have samples (without class_names the classes are the labels found)",
+                f"label {n_classes - 1} but no sample of class {absent}",
+            )
+        names = tuple(f"c{i}" for i in range(n_classes))
     if n_classes > len(names):
         raise DataFormatError(path, "labels", f"class indices in [0, {len(names) - 1}] (one per class_names entry) or -1", f"label {n_classes - 1}")
     _check_repetitions_complete(path, labels, repetitions)
@@ -287,13 +301,13 @@ def _check_repetitions_complete(path: Path, labels: np.ndarray, repetitions: np.
     labeled = labels != UNLABELED
     pairs = np.unique(np.stack([labels[labeled], repetitions[labeled]], axis=1), axis=0)
     for label in np.unique(pairs[:, 0]):
-        reps = pairs[pairs[:, 0] == label, 1]
-        missing = sorted(set(range(int(reps.max()) + 1)) - set(reps.tolist()))
-        if missing:
+        reps = pairs[pairs[:, 0] == label, 1]  # sorted, distinct
+        gaps = np.flatnonzero(reps != np.arange(len(reps)))  # not a set of range(max): max may be huge
+        if len(gaps):
             raise DataFormatError(
                 path, "repetitions",
                 f"0-based repetition indices 0..{int(reps.max())} for class {int(label)}, each with samples",
-                f"repetition {missing[0]} of class {int(label)} has no samples",
+                f"repetition {int(gaps[0])} of class {int(label)} has no samples",
             )
 
 

@@ -25,9 +25,13 @@ def per_day_boxplots(rows: list[dict], learners: list[str], settings: list[str])
     repetitions at one day position.
     """
     n_days = 1 + max(r["day_position"] for r in rows)
-    fig, axes = plt.subplots(1, len(learners), figsize=(4.2 * len(learners), 3.6), sharey=True, squeeze=False)
+    ncols = min(4, len(learners))
+    nrows = -(-len(learners) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), sharey=True, squeeze=False)
+    for ax in axes.flat[len(learners) :]:
+        ax.set_visible(False)
     width = 0.8 / len(settings)
-    for ax, learner in zip(axes[0], learners):
+    for ax, learner in zip(axes.flat, learners):
         for k, setting in enumerate(settings):
             data = [[r["accuracy"] for r in rows if r["learner"] == learner and r["setting"] == setting and r["day_position"] == d] for d in range(n_days)]
             positions = np.arange(n_days) + (k - (len(settings) - 1) / 2) * width
@@ -43,8 +47,9 @@ def per_day_boxplots(rows: list[dict], learners: list[str], settings: list[str])
         ax.set_xlabel("day (position in the order)")
         ax.set_title(learner)
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("balanced accuracy")
-    axes[0][-1].legend(loc="lower left", fontsize=8)
+    for row in axes:
+        row[0].set_ylabel("balanced accuracy")
+    axes.flat[0].legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     return fig
 
