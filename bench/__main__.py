@@ -28,6 +28,15 @@ def machine() -> str:
     return f"machine: {cpu} ({platform.system()}), os.cpu_count()={os.cpu_count()}, torch.get_num_threads()={torch.get_num_threads()}, torch {torch.__version__}"
 
 
+def load() -> str:
+    """The 1-minute load average, flagged when other work competes for the cores."""
+    if not hasattr(os, "getloadavg"):
+        return "load: unknown"
+    one = os.getloadavg()[0]
+    busy = one > 0.5 * (os.cpu_count() or 1)
+    return f"load average (1 min): {one:.2f}" + ("  ** busy machine: timings are inflated, rerun when idle **" if busy else "")
+
+
 def parse(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME", help=f"benchmarks to run (default: all of {', '.join(BENCHMARKS)})")
@@ -46,6 +55,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv[1:] if argv is None else argv)
     print(machine())
+    print(load())
     passed = True
     for name in args.names or list(BENCHMARKS):
         module = importlib.import_module(BENCHMARKS[name])
@@ -53,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n== {name} ==")
         passed &= bool(module.run(repeats=args.repeats, quick=args.quick))
         print(f"({name}: {time.perf_counter() - start:.1f} s)")
+    print(load())
     print(f"\nall targets: {'PASS' if passed else 'FAIL'}")
     return 1 if args.strict and not passed else 0
 

@@ -5,12 +5,16 @@ channels (uniform [0, 1] stand-ins), RF features with gamma = 0.5, lambda = 0.01
 first fitted on a previous day's 518 windows. Methods:
 
 * daily update — ours: :meth:`RLSC.update` with the day's 518 feature rows (one blocked
-  rank-k re-factorization); (a) batch re-fit on all 1036 windows; (b) the original study's
+  rank-k re-factorization); the same with the Gram kept from ``fit`` and used by
+  :meth:`DeferredFactor.add_block` (a proposed two-line change to ``RLSC.fit``/``update``,
+  simulated here); (a) batch re-fit on all 1036 windows; (b) the original study's
   per-sample rank-1 update ``choldate.cholupdate(R, x)`` followed by two triangular solves
-  (``scipy.linalg.solve_triangular``) per sample for ``W``.
-* streaming — ours: :meth:`RFRLSC.learn_one` per raw window (feature map included); the
-  previous semiseparable :func:`rank_one_update` step; and (b) per sample, on precomputed
-  features. Median and p99 over all streamed samples.
+  (``scipy.linalg.solve_triangular``, BLAS on one thread: its fastest setting here) per
+  sample for ``W``.
+* streaming — ours: :meth:`RFRLSC.learn_one` per raw window (feature map included), also
+  with the deferred factor's triangular-solve variant; the previous semiseparable
+  :func:`rank_one_update` step; and (b) per sample, on precomputed features. Median and p99
+  over all streamed samples (repeats interleaved).
 
 Daily-update times exclude the RF feature map (common to every method; printed on its own
 row); streaming times for ``learn_one`` include it (baseline (b) gets the features free).
@@ -19,9 +23,10 @@ Errors are ``max |W - W_batch|`` against a batch fit on everything seen.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import choldate
@@ -30,7 +35,8 @@ import scipy.linalg
 import torch
 
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.learners.cholesky import rank_one_update
+from deltacl.learners.base import one_hot as base_one_hot
+from deltacl.learners.cholesky import DeferredFactor, rank_one_update, solve
 
 M, LAM, GAMMA = 500, 0.01, 0.5
 REPS, CLASSES, WINDOWS, CHANNELS = 2, 7, 37, 64
@@ -57,24 +63,52 @@ def day(seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     return x, y
 
 
-def one_hot(y: torch.Tensor) -> np.ndarray:
-    """``(n, 7)`` float64 targets."""
-    return torch.nn.functional.one_hot(y, CLASSES).double().numpy()
+def timed(fn: Callable[[object], object], arg: object) -> tuple[float, object]:
+    """Wall time of ``fn(arg)`` and its result."""
+    start = time.perf_counter()
+    out = fn(arg)
+    return time.perf_counter() - start, out
 
 
-def median_time(fn: Callable[[], object], setup: Callable[[], object], repeats: int) -> tuple[float, object]:
-    """Median wall time of ``fn(setup())`` over ``repeats`` (after one warm-up), and the last result."""
-    out = fn(setup())
-    times = []
-    for _ in range(repeats):
-        arg = setup()
-        start = time.perf_counter()
-        out = fn(arg)
-        times.append(time.perf_counter() - start)
-    return float(np.median(times)), out
+def interleaved_medians(cases: dict[str, tuple[Callable[[object], object], Callable[[], object], int]], rounds: int) -> dict[str, tuple[float, object]]:
+    """Median time and last result of each ``name: (fn, setup, runs per round)``.
+
+    One warm-up each, then ``rounds`` rounds running every case in turn, so that a burst of
+    load on a shared machine hits all cases alike rather than one case's whole sample.
+    Cases with several runs per round get one more, untimed, first: after a long
+    single-threaded case the torch thread pool has gone to sleep and its first run pays
+    for the wake-up.
+    """
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    results = {name: fn(setup()) for name, (fn, setup, _) in cases.items()}
+    for _ in range(rounds):
+        for name, (fn, setup, runs) in cases.items():
+            if runs > 1:
+                fn(setup())
+            for _ in range(runs):
+                elapsed, results[name] = timed(fn, setup())
+                times[name].append(elapsed)
+    return {name: (float(np.median(t)), results[name]) for name, t in times.items()}
 
 
 # -- baseline (b): the original study's per-sample update --------------------------------
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Run NumPy/SciPy's BLAS on one thread inside (b).
+
+    The 7-column triangular solves of (b) are faster on one thread here (~235 vs ~290 ms a
+    day), and OpenBLAS threads left spinning after (b) slowed the torch case run next by
+    2-10x when the cases were interleaved.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
 def choldate_step(r: np.ndarray, b: np.ndarray, phi: np.ndarray, label: int) -> np.ndarray:
     """One sample: ``R <- chol(R^T R + phi phi^T)`` in place, ``b += phi e_y^T``, ``W = R^{-1} R^{-T} b``."""
     choldate.cholupdate(r, phi.copy())  # modifies both arguments in place
@@ -89,10 +123,12 @@ def choldate_state(model: RLSC) -> tuple[np.ndarray, np.ndarray]:
 
 
 def choldate_day(state: tuple[np.ndarray, np.ndarray], phi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """(b) on a day ``phi: (k, m)``: ``k`` rank-1 updates, ``W (m, c)`` after each."""
     r, b = state
-    w = None
-    for i in range(phi.shape[0]):
-        w = choldate_step(r, b, phi[i], int(y[i]))
+    w = b
+    with single_threaded_blas():
+        for i in range(phi.shape[0]):
+            w = choldate_step(r, b, phi[i], int(y[i]))
     return w
 
 
@@ -105,15 +141,39 @@ class SemiseparableStream:
         self.r = model.factor.clone()
         self.buffers = (torch.empty_like(self.r), torch.empty_like(self.r))
         self.weights = model.weights.clone()
+        self.targets = model.targets.clone()
 
     def learn_one(self, x: torch.Tensor, y: int) -> None:
+        """``y`` is the class column (the labels here are 0..6)."""
         phi = self.model.transform(self.model._check_x(x[None]))[0]
         old = self.r
         self.r, gain = rank_one_update(old, phi, 1.0, self.buffers)
         self.buffers = (old, self.buffers[1])
+        self.targets[:, y].add_(phi)
         residual = -(phi @ self.weights)
         residual[y] += 1.0
         self.weights.add_(torch.outer(gain, residual))
+
+
+# -- the proposed change to RLSC.fit / RLSC.update (not applied in deltacl: files of others) --
+def keep_gram(model: RLSC, phi: torch.Tensor) -> RLSC:
+    """What ``fit`` would keep with the patch: its Gram ``phi^T phi + lambda I`` in the factor state."""
+    gram = phi.T @ phi
+    gram.diagonal().add_(model.lam)
+    model._deferred = DeferredFactor(model.factor, model.fold_every, gram=gram)
+    return model
+
+
+def update_keeping_gram(model: RLSC, x: torch.Tensor, y: torch.Tensor) -> RLSC:
+    """``RLSC.update``'s block branch with ``DeferredFactor.add_block`` instead of ``rank_k_update``."""
+    x, y = model._check_xy(x, y)
+    phi = model.transform(x)
+    model._add_classes(y)
+    model._deferred.add_block(phi, model.forgetting)
+    model.targets = torch.addmm(model.targets, phi.T, base_one_hot(y, model.classes), beta=model.forgetting)
+    model.weights = solve(model.factor, model.targets)
+    model.n_seen += int(x.shape[0])
+    return model
 
 
 def stream_times(step: Callable[[int], object], n: int) -> np.ndarray:
@@ -133,20 +193,30 @@ def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tenso
     phi_prev, phi_day = rf.transform(prev[0]), rf.transform(today[0])
     phi_all, y_all = torch.cat([phi_prev, phi_day]), torch.cat([prev[1], today[1]])
     base = RLSC(lam=LAM).fit(phi_prev, prev[1])
-    base.factor  # noqa: B018 - a plain, folded state to copy
+    patched = keep_gram(RLSC(lam=LAM).fit(phi_prev, prev[1]), phi_prev)
 
-    t_feat, _ = median_time(lambda x: rf.transform(x), lambda: today[0], repeats)
-    t_batch, batch = median_time(lambda _: RLSC(lam=LAM).fit(phi_all, y_all), lambda: None, repeats)
-    w_batch = batch.weights
-    t_ours, ours = median_time(lambda m: m.update(phi_day, today[1]), lambda: copy.deepcopy(base), repeats)
     phi_np, y_np = phi_day.numpy(), today[1].numpy()
-    t_b, w_b = median_time(lambda s: choldate_day(s, phi_np, y_np), lambda: choldate_state(base), max(1, repeats // 2))
+    fast = 3  # runs per round of the millisecond cases: their medians pool 3x more samples
+    measured = interleaved_medians(
+        {
+            "ours": (lambda m: m.update(phi_day, today[1]), lambda: copy.deepcopy(base), fast),
+            "patched": (lambda m: update_keeping_gram(m, phi_day, today[1]), lambda: copy.deepcopy(patched), fast),
+            "batch": (lambda _: RLSC(lam=LAM).fit(phi_all, y_all), lambda: None, fast),
+            "features": (lambda x: rf.transform(x), lambda: today[0], fast),
+            "choldate": (lambda s: choldate_day(s, phi_np, y_np), lambda: choldate_state(base), 1),
+        },
+        rounds=repeats,
+    )
+    (t_ours, ours), (t_patch, patch), (t_batch, batch), (t_feat, _), (t_b, w_b) = (measured[k] for k in ("ours", "patched", "batch", "features", "choldate"))
+    w_batch = batch.weights
+    err_patch = float((patch.weights - w_batch).abs().max())
 
     err_ours = float((ours.weights - w_batch).abs().max())
     err_b = float(np.abs(w_b - w_batch.numpy()).max())
     ok = t_b / t_ours >= DAILY_SPEEDUP and err_ours <= W_TOL
     return [
         Row("daily: ours, RLSC.update (blocked rank-k, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
+        Row("daily: ours + Gram kept (proposed fit/update patch)", t_patch, None, t_b / t_patch, err_patch, "(not applied)"),
         Row("daily: (a) batch re-fit on all 1036 windows", t_batch, None, t_b / t_batch, 0.0),
         Row("daily: (b) choldate.cholupdate + 2 solves / sample", t_b, None, 1.0, err_b),
         Row("daily: RF feature map of 518 windows (not in the above)", t_feat),
@@ -165,6 +235,12 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
         times = stream_times(lambda i: model.learn_one(x[i], ys[i]), n)
         return times, model.weights
 
+    def triangular() -> tuple[np.ndarray, torch.Tensor]:
+        model = copy.deepcopy(base)
+        model._deferred = DeferredFactor(model._deferred.r0, model.fold_every, explicit_inverse=False)
+        times = stream_times(lambda i: model.learn_one(x[i], ys[i]), n)
+        return times, model.weights
+
     def previous() -> tuple[np.ndarray, torch.Tensor]:
         stream = SemiseparableStream(copy.deepcopy(base))
         times = stream_times(lambda i: stream.learn_one(x[i], ys[i]), n)
@@ -173,11 +249,12 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
     def original() -> tuple[np.ndarray, torch.Tensor]:
         r, b = choldate_state(base)
         out: list[np.ndarray] = []
-        times = stream_times(lambda i: out.append(choldate_step(r, b, phi_np[i], ys[i])), n)
+        with single_threaded_blas():
+            times = stream_times(lambda i: out.append(choldate_step(r, b, phi_np[i], ys[i])), n)
         return times, torch.from_numpy(out[-1])
 
     results: dict[str, tuple[np.ndarray, float]] = {}
-    methods = {"ours": ours, "previous": previous, "original": original}
+    methods = {"ours": ours, "triangular": triangular, "previous": previous, "original": original}
     for fn in methods.values():  # warm-up
         fn()
     pooled: dict[str, list[np.ndarray]] = {k: [] for k in methods}
@@ -192,6 +269,7 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
     total = n * repeats
     return [
         Row(f"stream: ours, RFRLSC.learn_one (deferred, J={base.fold_every}) [{total}]", *stats["ours"], t_b / stats["ours"][0], results["ours"][1], f"{'PASS' if ok else 'FAIL'} (median <= {STREAM_MEDIAN_US:.0f} us)"),
+        Row(f"stream: ours with 2 triangular solves, not P0 u [{total}]", *stats["triangular"], t_b / stats["triangular"][0], results["triangular"][1]),
         Row(f"stream: previous, semiseparable rank_one_update [{total}]", *stats["previous"], t_b / stats["previous"][0], results["previous"][1]),
         Row(f"stream: (b) choldate.cholupdate + 2 solves [{total}]", *stats["original"], 1.0, results["original"][1]),
     ]
@@ -228,6 +306,7 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     n_stream = 300 if quick else REPS * CLASSES * WINDOWS
     prev, today = day(0), day(1)
     rows = daily_rows(prev, today, repeats) + streaming_rows(prev, today, max(1, repeats // 2), n_stream)
-    print(f"M={M}, lambda={LAM}, gamma={GAMMA}, day = {REPS} reps x {CLASSES} classes x {WINDOWS} windows x {CHANNELS} channels, float64, repeats={repeats}")
+    print(f"M={M}, lambda={LAM}, gamma={GAMMA}, day = {REPS} reps x {CLASSES} classes x {WINDOWS} windows x {CHANNELS} channels, float64")
+    print(f"daily: median of {repeats} interleaved rounds (x3 runs for the ms cases); stream: {max(1, repeats // 2)} interleaved passes of {n_stream} samples")
     print(table(rows))
     return all(not r.target or r.target.startswith("PASS") for r in rows)

@@ -16,6 +16,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from deltacl.errors import ConfigError, DeltaclError
 
@@ -46,21 +47,28 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
 
     if "scenario" not in cfg or cfg.scenario is None:
         raise ConfigError("scenario", f"a scenario: add +scenario=<name>, one of {available('scenario')}")
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:  # a ``???`` value: checked here, not when the component is built mid-run
+        raise ConfigError(missing[0], f"a value (it is required: add {missing[0]}=... to the command line)", "???")
+    check_scenario_against_dataset(cfg)
     norm_source = cfg.preprocessing.get("normalization", "calibration")
     if norm_source not in NORM_SOURCES:
         raise ConfigError("preprocessing.normalization", f"one of {list(NORM_SOURCES)}", norm_source)
     if cfg.export.enabled and not cfg.checkpoints:
         raise ConfigError("export.enabled", "checkpoints=true (the controller is built from the stream checkpoints)", True)
-    scenario = instantiate(cfg.scenario)
-    chain = instantiate(cfg.preprocessing.chain)
+    scenario = build("scenario", cfg.scenario)
+    chain = build("preprocessing.chain", cfg.preprocessing.chain)
     make_learner = lambda **params: instantiate(cfg.learner, **params)  # noqa: E731 - a fresh learner per stream
-    selection = None if cfg.selection.name == "none" else instantiate(cfg.selection)
-    learner_name = make_learner().name  # constructing one validates its hyperparameters
+    selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
+    learner_name = build("learner", cfg.learner).name  # constructing one validates its hyperparameters
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.filter_for(float(fs), float(powerline))  # raises on impossible band edges
         chain.window_samples(float(fs))
-    dataset = instantiate(cfg.dataset)
+    dataset = build("dataset", cfg.dataset)
+    if fs is None or powerline is None:  # read from the data (the folder format): check before any filtering
+        chain.filter_for(float(dataset.fs), float(dataset.powerline))
+        chain.window_samples(float(dataset.fs))
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     logger = TensorBoardLogger(run_dir, enabled=bool(cfg.logger.enabled))
     try:
@@ -88,6 +96,35 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         export_controllers(run_dir, cfg.export)
     print(f"\nrun folder: {run_dir}")
     return summary
+
+
+def build(group: str, node: DictConfig):
+    """``instantiate(node)``; a component's refusal becomes an error naming the config group."""
+    try:
+        return instantiate(node)
+    except InstantiationException as exc:
+        cause = exc.__cause__ or exc
+        if isinstance(cause, DeltaclError):
+            raise cause from None
+        if isinstance(cause, (ValueError, TypeError)):
+            raise DeltaclError(f"{group} ({node.get('_target_')}): {cause}") from None
+        raise
+
+
+def check_scenario_against_dataset(cfg: DictConfig) -> None:
+    """Scenario values that no data can satisfy, caught before the data are read or generated."""
+    from deltacl.scenarios.days import SETTINGS
+
+    settings = cfg.scenario.get("settings")
+    if isinstance(settings, str):
+        raise ConfigError("scenario.settings", f"a list drawn from {list(SETTINGS)}, e.g. scenario.settings=[batch,incremental]", settings)
+    calibration, repetitions = cfg.scenario.get("calibration_repetitions"), cfg.dataset.get("n_repetitions")
+    if isinstance(calibration, int) and isinstance(repetitions, int) and repetitions <= calibration:
+        raise ConfigError(
+            "scenario.calibration_repetitions",
+            f"fewer than dataset.n_repetitions = {repetitions} (each class needs {calibration} calibration and at least one test repetition)",
+            calibration,
+        )
 
 
 def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
@@ -127,6 +164,9 @@ def _main(cfg: DictConfig) -> None:
             print(f"deltacl: error: {cause}", file=sys.stderr)
             sys.exit(2)
         raise
+    except OmegaConfBaseException as exc:  # e.g. a bad interpolation: a config error, not a crash
+        print(f"deltacl: error: {exc}", file=sys.stderr)
+        sys.exit(2)
 
 
 def main() -> None:

@@ -165,8 +165,14 @@ def _read_npz(path: Path) -> dict[str, Any]:
 _READERS: dict[str, Callable[[Path], dict[str, Any]]] = {".h5": _read_h5, ".hdf5": _read_h5, ".npz": _read_npz}
 
 
-def _decode(value: Any) -> Any:
-    return value.decode("utf-8") if isinstance(value, bytes) else value
+def _decode(value: Any, path: Path, name: str) -> Any:
+    """``bytes`` as UTF-8 text (HDF5 stores fixed-length strings as bytes); other values as they are."""
+    if not isinstance(value, bytes):
+        return value
+    try:
+        return value.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(path, name, "UTF-8 text", f"undecodable bytes {value[:16]!r} ({exc.reason})") from None
 
 
 def _integers(path: Path, name: str, value: Any, n: int | None) -> np.ndarray:
@@ -188,7 +194,7 @@ def _integers(path: Path, name: str, value: Any, n: int | None) -> np.ndarray:
 
 
 def _number(path: Path, name: str, value: Any) -> float:
-    array = np.asarray(_decode(value))
+    array = np.asarray(_decode(value, path, name))
     if array.size != 1 or array.dtype == bool or not np.issubdtype(array.dtype, np.number) or np.iscomplexobj(array):
         raise DataFormatError(path, name, "a single real number (Hz)", repr(array.tolist()))
     number = float(array.reshape(()))
@@ -199,7 +205,7 @@ def _number(path: Path, name: str, value: Any) -> float:
 
 def _strings(path: Path, name: str, value: Any) -> tuple[str, ...]:
     array = np.atleast_1d(np.asarray(value, dtype=object))
-    items = [_decode(v) for v in array.reshape(-1).tolist()] if array.ndim <= 1 else None
+    items = [_decode(v, path, name) for v in array.reshape(-1).tolist()] if array.ndim <= 1 else None
     if items is None or not items or not all(isinstance(v, str) for v in items):
         raise DataFormatError(path, name, "a list of strings, one per class", repr(np.asarray(value).tolist()))
     items = [v.strip() for v in items]
@@ -209,8 +215,8 @@ def _strings(path: Path, name: str, value: Any) -> tuple[str, ...]:
 
 
 def _date(path: Path, value: Any) -> str:
-    array = np.asarray(_decode(value))
-    text = _decode(array.reshape(()).item()) if array.size == 1 else None
+    array = np.asarray(_decode(value, path, "date"))
+    text = _decode(array.reshape(()).item(), path, "date") if array.size == 1 else None
     if not isinstance(text, str):
         raise DataFormatError(path, "date", "an ISO date string, e.g. '2024-03-01'", repr(array.tolist()))
     try:

@@ -4,17 +4,16 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
 ``A' = beta * A + X^T X`` (``beta`` = forgetting factor), in torch only.
 
 * :class:`DeferredFactor` — the per-sample (streaming) path. It keeps the factor ``R0`` of the
-  last refresh, the exact Gram ``A0 = R0^T R0`` when known, and the samples since then as
-  ``j`` rows ``U (j, m)``, so that::
+  last refresh, the exact Gram ``A0 = R0^T R0`` (once known), ``P0 = A0^{-1}`` and the samples
+  since then as ``j`` rows ``U (j, m)``, so that::
 
-      A = s * (A0 + U^T U),      A^{-1} = (A0^{-1} - K^T K) / s,
+      A = s * (A0 + U^T U),      A^{-1} = (P0 - K^T K) / s,
 
   with ``s`` the product of the forgetting factors since the refresh (each row of ``U`` is
   ``x / sqrt(s_at_arrival)``) and ``K (j, m)`` the Woodbury correction in product form. A new
-  sample ``u = x / sqrt(s)`` costs two triangular solves with ``R0`` and two ``(j, m)``
-  mat-vecs::
+  sample ``u = x / sqrt(s)`` costs one ``(m, m)`` mat-vec and two ``(j, m)`` mat-vecs::
 
-      h = A0^{-1} u                       (R0^T p = u, R0 h = p)
+      h = P0 u                            (= A0^{-1} u)
       q = h - K^T (K u)                   (= M^{-1} u, M = A0 + U^T U before the sample)
       delta = 1 + u^T q                   (>= 1: never breaks down)
       K <- [K; q^T / sqrt(delta)]         (Sherman-Morrison on M, in product form)
@@ -22,20 +21,27 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
 
   and the learner sets ``W += gain (e_y - W^T x)^T``. Every ``capacity`` samples (and on any
   read of the factor) the buffer is *folded*: ``R0 <- chol(s * (A0 + U^T U))`` with one
-  ``(j, m)`` Gram product (upper triangle) and one LAPACK Cholesky, and the Gram kept for the
-  next fold. Cost at m = 500 (2 cores): ~2 triangular solves (~40 us) + O(m j) per sample, so
-  ``RFRLSC.learn_one`` takes ~180 us median against ~700 us for :func:`rank_one_update`
-  (~5 passes over the full ``(m, m)`` matrix); one fold (~1.1 ms: the Cholesky ~0.8 ms, plus
-  the weight refresh) every ``capacity`` samples, which sets the p99 when ``capacity <= 100``.
+  ``(j, m)`` Gram product (upper triangle) and one LAPACK Cholesky, the Gram kept for the
+  next fold; ``P0`` is recomputed from the new ``R0`` (``cholesky_inverse``) at the next push.
+  Measured at m = 500 on 2 cores (``python -m bench update``): ``RFRLSC.learn_one`` ~110 us
+  median (of which the RF feature map ~15-25 us), against ~170 us when ``A0^{-1} u`` is two
+  triangular solves with ``R0`` (``explicit_inverse=False``: trsv is sequential and reads
+  ``R0`` with a stride, the mat-vec splits over both cores), ~700 us for
+  :func:`rank_one_update` (~5 passes over the full ``(m, m)`` matrix) and ~520 us for
+  ``choldate.cholupdate`` + two solves. Per ``capacity`` samples there is one fold (~1 ms:
+  Cholesky ~0.8 ms plus the weight refresh) and one inverse (~1.6 ms, on the next sample),
+  which set the p99 while ``2 / capacity > 1%`` and add ~20 us to the mean at 128.
   Numerics: nothing accumulates across folds — each fold re-factors the exactly summed Gram
-  (summed as batch RLSC sums it), and ``K`` lives at most ``capacity`` samples, each step a
-  Sherman-Morrison downdate whose denominator ``delta`` is ``>= 1``. The one weak spot of the
-  product form is cancellation in ``h - K^T K u`` when the buffered information dominates
-  ``A0`` (relative error ~ eps * |h| / |q|, e.g. learning from ``R0 = sqrt(lambda) I`` with a
-  tiny lambda, or strong forgetting): the buffer is folded early once ``|h| / |q|`` exceeds
-  ``max_growth = 1e4``, redone from a fresh ``R0`` should ``delta`` ever come out ``< 1``, and
-  folded before ``s`` gets below ``1e-30``. :class:`DeferredFactor` is TorchScript-compatible
-  (:func:`script_deferred_factor`).
+  (summed as batch RLSC sums it), ``P0`` is recomputed from that factor (never updated), and
+  ``K`` lives at most ``capacity`` samples, each step a Sherman-Morrison downdate whose
+  denominator ``delta`` is ``>= 1``. Explicit ``P0`` vs triangular solves gave the same
+  ``max |W - W_batch|`` up to cond(A) ~ 5e8 in our checks. The one weak spot of the product
+  form is cancellation in ``h - K^T K u`` when the buffered information dominates ``A0``
+  (relative error ~ eps * |h| / |q|, e.g. learning from ``R0 = sqrt(lambda) I`` with a tiny
+  lambda, or strong forgetting): the buffer is folded early once ``|h| / |q|`` exceeds
+  ``max_growth = 1e4``, a sample is redone from a fresh ``R0`` should ``delta`` ever come out
+  ``< 1``, and ``s`` is folded away before it gets below ``1e-30``. :class:`DeferredFactor`
+  compiles with TorchScript (:func:`script_deferred_factor`).
 * :func:`rank_one_update` — one sample applied to ``R`` itself, ``O(m^2)``, loop-free.
   With ``p = R^{-T} x`` we have ``A' = R^T (I + p p^T) R``. The Cholesky factor of
   ``I + p p^T`` is semiseparable, ``L = diag(d) + strictly_lower(p beta^T)``, with
@@ -73,6 +79,7 @@ Example:
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import torch
 
@@ -207,15 +214,19 @@ def solve_vector(r: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(r, p.T, upper=True)[:, 0]
 
 
-def woodbury_solve(r0: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``q = (A0^{-1} - K^T K) u`` and ``h = A0^{-1} u``, for ``r0: (m, m)`` (``A0 = R0^T R0``),
-    ``correction K: (j, m)``, ``u: (m,)``.
+def woodbury_solve(inverse: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``q = (A0^{-1} - K^T K) u`` and ``h = A0^{-1} u``.
 
-    ``q = (A0 + U^T U)^{-1} u`` when ``K`` holds the Sherman-Morrison rows of ``U``
-    (:class:`DeferredFactor`): two triangular solves plus two ``(j, m)`` mat-vecs.
-    ``|h| / |q|`` bounds the cancellation in ``h - K^T K u`` (relative error ~ eps |h| / |q|).
+    Args:
+        inverse: ``P0 = A0^{-1} (m, m)`` (one mat-vec).
+        correction: ``K (j, m)``.
+        u: ``(m,)``.
+    Returns:
+        ``(q (m,), h (m,))``. ``q = (A0 + U^T U)^{-1} u`` when ``K`` holds the
+        Sherman-Morrison rows of ``U`` (:class:`DeferredFactor`). ``|h| / |q|`` bounds the
+        cancellation in ``h - K^T K u`` (relative error ~ eps |h| / |q|).
     """
-    h = solve_vector(r0, u)
+    h = torch.mv(inverse, u)
     if correction.shape[0] == 0:
         return h, h
     return torch.addmv(h, correction.T, torch.mv(correction, u), alpha=-1.0), h
@@ -229,17 +240,22 @@ class DeferredFactor:
 
     Args:
         r0: ``(m, m)`` upper factor with positive diagonal (kept by reference, not modified).
-        capacity: ``J``, samples kept before :attr:`full` asks for a fold.
+        capacity: ``J``, samples kept before :meth:`full` asks for a fold.
         gram: optional exact ``R0^T R0 (m, m)`` (upper triangle read); saves ``R0^T R0`` at
             the first fold. The object takes ownership (it is updated in place).
+        explicit_inverse: apply ``A0^{-1}`` as one mat-vec with ``P0 = A0^{-1}`` (computed
+            from ``R0`` by ``cholesky_inverse`` at the first push after each fold) rather than
+            two triangular solves with ``R0``; measured ~60 us faster per sample at m = 500.
     """
 
-    def __init__(self, r0: torch.Tensor, capacity: int = 64, gram: torch.Tensor | None = None) -> None:
+    def __init__(self, r0: torch.Tensor, capacity: int = 64, gram: torch.Tensor | None = None, explicit_inverse: bool = True) -> None:
         if capacity < 1:
             raise ValueError(f"DeferredFactor: capacity must be >= 1, got {capacity}")
         m = r0.shape[0]
         self.r0 = r0
         self.gram = gram
+        self.inverse = torch.jit.annotate(Optional[torch.Tensor], None)  # P0 = A0^{-1} (m, m), made on demand
+        self.explicit_inverse = explicit_inverse
         self.capacity = int(capacity)
         self.samples = torch.empty(self.capacity, m, dtype=r0.dtype)  # U: (J, m), rows x / sqrt(s_i)
         self.correction = torch.empty(self.capacity, m, dtype=r0.dtype)  # K: (J, m)
@@ -263,7 +279,8 @@ class DeferredFactor:
     def push(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
         """``A <- beta A + x x^T``; returns the gain ``A^{-1} x (m,)`` with the new ``A``.
 
-        ``x: (m,)`` float64. Folds first when the buffer is full.
+        ``x: (m,)`` float64. Folds first when the buffer is full. Raises ``ValueError``
+        (before any state changes) when ``x`` gives a non-finite update.
         """
         if self.full() or self.scale * beta < self.min_scale:
             self.fold()
@@ -282,19 +299,32 @@ class DeferredFactor:
         """Writes ``u`` into the next row of ``U`` (not yet counted); ``(q (m,), delta, sqrt(s'))``.
 
         Sets :attr:`stale` when the buffer dominates ``A0`` (the cancellation in ``q`` is
-        ~ eps * growth). Raises before any state changes when ``x`` is not finite.
+        ~ eps * growth).
         """
         j = self.count
         root = math.sqrt(self.scale * beta)
         u = self.samples[j]
         torch.mul(x, 1.0 / root, out=u)
-        q, h = woodbury_solve(self.r0, self.correction[:j], u)
+        k = self.correction[:j]
+        if self.explicit_inverse:
+            q, h = woodbury_solve(self.a0_inverse(), k, u)
+        else:
+            h = solve_vector(self.r0, u)
+            q = torch.addmv(h, k.T, torch.mv(k, u), alpha=-1.0) if j > 0 else h
         delta = 1.0 + float(torch.dot(u, q))
         if not math.isfinite(delta):
             raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")
         if j > 0:
             self.stale = float(torch.dot(h, h)) > self.max_growth * self.max_growth * float(torch.dot(q, q))
         return q, delta, root
+
+    def a0_inverse(self) -> torch.Tensor:
+        """``P0 = A0^{-1} = R0^{-1} R0^{-T} (m, m)``, computed once per fold (LAPACK potri)."""
+        inverse = self.inverse
+        if inverse is None:
+            inverse = torch.cholesky_inverse(self.r0, upper=True)
+            self.inverse = inverse
+        return inverse
 
     def factor(self) -> torch.Tensor:
         """Upper factor ``(m, m)`` of the current ``A`` (folds the buffer if needed)."""
@@ -305,11 +335,28 @@ class DeferredFactor:
             gram = self.gram
             if gram is not None:
                 gram.mul_(self.scale)
+            self.inverse = None
             self.scale = 1.0
         return self.r0
 
     def fold(self) -> torch.Tensor:
         """``R0 <- chol(s (A0 + U^T U))``; empties the buffer. Returns the new ``R0``."""
+        return self._refactor(self._current_gram())
+
+    def add_block(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
+        """``A <- beta A + X^T X`` for a block ``x: (k, m)`` by one re-factorization.
+
+        Like :func:`rank_k_update`, but reuses the Gram this object keeps (no ``R^T R``
+        once it is known, e.g. from ``gram=`` or an earlier fold) and keeps the new one.
+        Pending samples are included. Returns the new upper factor ``(m, m)``.
+        """
+        gram = self.gram
+        if gram is None and self.count == 0 and self.scale == 1.0:
+            return self._refactor(gram_upper(self.r0, x, beta))  # one pass over R and X
+        return self._refactor(add_gram_upper(self._current_gram(), x, beta))
+
+    def _current_gram(self) -> torch.Tensor:
+        """``s (A0 + U^T U)`` (upper triangle), in the kept Gram's storage when there is one."""
         gram = self.gram
         if gram is None:
             gram = gram_upper(self.r0)
@@ -317,8 +364,13 @@ class DeferredFactor:
             add_gram_upper(gram, self.samples[: self.count])
         if self.scale != 1.0:
             gram.mul_(self.scale)
+        return gram
+
+    def _refactor(self, gram: torch.Tensor) -> torch.Tensor:
+        """Start afresh from ``A0 = gram``: ``R0 = chol(gram)``, empty buffer."""
         self.r0 = cholesky_upper(gram)
         self.gram = gram
+        self.inverse = None  # recomputed from the new R0 at the next push, not accumulated
         self.count = 0
         self.scale = 1.0
         self.stale = False

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import math
 import numbers
 
 import numpy as np
@@ -59,8 +60,10 @@ class RLSC(Learner):
     name = "rlsc"
     update_rule = "exact"
     #: ``J``: samples from ``learn_one`` kept in the deferred buffer before a fold (see
-    #: :class:`~deltacl.learners.cholesky.DeferredFactor`); 64 measured best at m = 500.
-    fold_every: int = 64
+    #: :class:`~deltacl.learners.cholesky.DeferredFactor`). At m = 500, 128 gave the lowest
+    #: mean and median per sample of 32..256 (one fold + one inverse, ~1 ms each, per J).
+    fold_every: int = 128
+    _deferred: DeferredFactor | None = None  # the state behind :attr:`factor`
 
     def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8) -> None:
         super().__init__()
@@ -144,19 +147,32 @@ class RLSC(Learner):
     def learn_one(self, x: torch.Tensor, y: int) -> "RLSC":
         """Exact update with one sample ``x: (d,)`` of label ``y``; ``O(m^2)``.
 
-        Uses the deferred factor (two triangular solves and ``O(m J)`` work; a fold every
-        :attr:`fold_every` samples); the weights are ready to predict on return.
+        Uses the deferred factor (one ``(m, m)`` mat-vec and ``O(m J)`` work per sample, a
+        fold every :attr:`fold_every` samples); the weights are ready to predict on return.
         """
         label = self._check_label(y)
-        if not isinstance(x, torch.Tensor):
-            raise TypeError(f"{type(self).__name__}: x must be a torch.Tensor, got {type(x).__name__}")
-        if x.ndim != 1:
-            raise ValueError(f"{type(self).__name__}: learn_one takes one sample x of shape (d,), got {tuple(x.shape)}")
-        xx = self._check_x(x[None])
+        self._check_sample(x)
         if self._deferred is None:  # not `self.factor`: reading it folds the buffer
-            self.reset(xx.shape[1])
-        self._learn_one(self.transform(xx)[0], label)
+            self.reset(x.shape[0])
+        self._learn_one(self.transform(x[None])[0], label)
         return self
+
+    def _check_sample(self, x: torch.Tensor) -> None:
+        """The checks of ``_check_x`` for one sample ``x: (d,)``, at a per-sample cost."""
+        name = type(self).__name__
+        if not isinstance(x, torch.Tensor):
+            raise TypeError(f"{name}: x must be a torch.Tensor, got {type(x).__name__}")
+        if x.ndim != 1:
+            raise ValueError(f"{name}: learn_one takes one sample x of shape (d,), got {tuple(x.shape)}")
+        if x.shape[0] == 0:
+            raise ValueError(f"{name}: x is empty (0 features)")
+        if not x.is_floating_point():
+            raise TypeError(f"{name}: x must be floating point, got {x.dtype}")
+        if self.n_features is not None and x.shape[0] != self.n_features:
+            raise ValueError(f"{name}: x has {x.shape[0]} features, the model was fitted on {self.n_features}")
+        # one reduction instead of isfinite().all(); a finite sum proves every entry finite
+        if not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{name}: x contains NaN or Inf")
 
     def _learn_block(self, phi: torch.Tensor, y: torch.Tensor) -> None:
         """Small block ``phi: (k, m)`` sample by sample; forgetting applied once for the block."""
@@ -196,6 +212,8 @@ class RLSC(Learner):
 
     def _check_label(self, y: object) -> int:
         """One label: a Python/NumPy integer or a 0-d integer tensor, ``>= 0``."""
+        if type(y) is int and y >= 0:  # the common case, fast
+            return y
         if isinstance(y, torch.Tensor):
             if y.numel() != 1 or y.ndim > 1 or y.dtype.is_floating_point or y.dtype == torch.bool or y.is_complex():
                 raise TypeError(f"{type(self).__name__}: y must be one integer label, got a {y.dtype} tensor of shape {tuple(y.shape)}")

@@ -147,19 +147,21 @@ def run_study(
             factory = lambda: make_learner(**params)  # noqa: E731 - bound per group
             meta["row"]["hyperparameters"] = json.dumps(factory().hyperparameters(), sort_keys=True)
             results = scenario.run_orders(experiences, group.orders, setting, factory, meta)
-            store.write(UnitKey(subject, group.name, setting, config.learner_name), [row for r in results for row in r.rows])
             first, order = results[0], group.orders[0]
             hparams = first.learner.hyperparameters()
             for k, v in first.timings.items():
                 timings[setting][k] += v
             if config.checkpoints:  # one per group: the first order's final model
                 save_checkpoint(ckpt_dir / f"{subject}__{order_name(order)}__{setting}.pt", first.learner, experiences[order[-1]], chain, config, signal_meta)
+            # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
+            store.write(UnitKey(subject, group.name, setting, config.learner_name), [row for r in results for row in r.rows])
             if logger is not None:
                 logger.log_stream(config.learner_name, setting, subject, order_name(order), first.matrix, list(order))
             bar.update(1)
     bar.close()
     store.consolidate()
     summary = summarize(store.rows(), config, chain, scenario, hparams, timings, time.perf_counter() - started)
+    summary["quarantined_parts"] = [str(path) for path, _ in store.quarantined]  # corrupt parts found and recomputed
     summary["selection"] = {"config": None if config.selection is None else config.selection.describe(), "chosen": selected_from_files(run_dir / "selection")}
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     if logger is not None:

@@ -5,26 +5,48 @@ part file ``parts/<key>.csv`` through a temporary file and ``os.replace``: a par
 complete or absent, even after SIGKILL. Re-running in the same run folder skips units whose
 part exists. ``results.csv`` is the sorted union of the parts, rewritten atomically.
 
+Every part is checked when a store opens a run folder (header, every row complete, numbers
+that parse, accuracy in [0, 1], the rows belong to the part's unit, the file ends with a
+newline): a part that fails (edited, truncated or damaged by hand or by a disk) is moved to
+``parts/corrupt/`` with a warning naming it, and its unit is recomputed. A ``results.csv``
+that fails the same checks is never appended to: it is rewritten from the parts, with a warning.
+
 Example:
     >>> import tempfile
     >>> store = ResultStore(tempfile.mkdtemp())
     >>> key = UnitKey("P01", "0-1", "incremental", "rlsc")
     >>> store.done(key)
     False
-    >>> store.write(key, [{"subject": "P01", "accuracy": 0.9}])
+    >>> row = {"subject": "P01", "order": "0-1", "setting": "incremental", "learner": "rlsc", "update_rule": "exact",
+    ...        "step": 1, "trained_day": 1, "day": 0, "day_position": 0, "test_repetition": 2, "accuracy": 0.9,
+    ...        "n_windows": 37, "n_classes": 7, "norm_source": "calibration", "filter_mode": "zero_phase", "seed": 0,
+    ...        "hyperparameters": "{}"}
+    >>> store.write(key, [row])
     >>> store.done(key), len(store.rows())
     (True, 1)
+    >>> _ = (store.parts / key.filename()).write_text("subject,order\\nP01,0-")  # damaged by hand
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     store = ResultStore(store.run_dir)
+    >>> store.done(key), [p.parent.name for p, _ in store.quarantined], "moved to" in str(caught[0].message)
+    (False, ['corrupt'], True)
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
+import math
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
+
+from deltacl.errors import DataFormatError
 
 #: Columns of results.csv, in order (one row per subject, order, setting, learner,
 #: trained-through step, evaluated day and test repetition).
@@ -80,8 +102,79 @@ def rows_to_csv(rows: Iterable[dict], columns: tuple[str, ...] = COLUMNS) -> str
     return buf.getvalue()
 
 
+#: Columns that hold integers, and columns that must not be empty.
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed")
+TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
+
+
+def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
+    """The rows of a part file or ``results.csv``, checked; a :class:`DataFormatError` naming
+    the file, the line and the column otherwise.
+
+    Args:
+        unit: the part's file name: every row must belong to that unit (``None``: any unit).
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(path, "file", "UTF-8 CSV text", f"undecodable bytes ({exc.reason} at byte {exc.start})") from None
+    if not text:
+        raise DataFormatError(path, "file", "a results CSV (header, then rows)", "an empty file")
+    if not text.endswith("\n"):
+        raise DataFormatError(path, "rows", "complete rows, the last one ending with a newline", "a truncated last row")
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        header = tuple(reader.fieldnames or ())
+        if header != COLUMNS:
+            raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
+        rows = list(reader)
+    except csv.Error as exc:
+        raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
+    if unit is not None and not rows:
+        raise DataFormatError(path, "rows", "at least one result row", "none")
+    for line, row in enumerate(rows, start=2):
+        if None in row or any(v is None for v in row.values()):
+            raise DataFormatError(path, f"line {line}", f"{len(COLUMNS)} values", f"{len(row) - (None in row) + len(row.get(None) or [])} values")
+        for name in TEXT_COLUMNS:
+            if not row[name]:
+                raise DataFormatError(path, f"line {line}: {name}", "a value", "empty")
+        for name in INT_COLUMNS:
+            try:
+                int(row[name])
+            except ValueError:
+                raise DataFormatError(path, f"line {line}: {name}", "an integer", repr(row[name])) from None
+        try:
+            accuracy = float(row["accuracy"])
+        except ValueError:
+            raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", repr(row["accuracy"])) from None
+        if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
+            raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
+        try:
+            params = json.loads(row["hyperparameters"])
+        except ValueError:
+            params = None
+        if not isinstance(params, dict):
+            raise DataFormatError(path, f"line {line}: hyperparameters", "a JSON object", repr(row["hyperparameters"][:80]))
+        if unit is not None and unit not in _units_of(row):
+            raise DataFormatError(path, f"line {line}", f"a row of the unit {unit}", f"{row['subject']}, {row['order']}, {row['setting']}, {row['learner']}")
+    return rows
+
+
+def _units_of(row: dict[str, str]) -> tuple[str, str]:
+    """Part file names a row may live in: its order's own, or its first day's group (``first<d>``)."""
+    first = row["order"].split("-")[0]
+    return (
+        UnitKey(row["subject"], row["order"], row["setting"], row["learner"]).filename(),
+        UnitKey(row["subject"], f"first{first}", row["setting"], row["learner"]).filename(),
+    )
+
+
 class ResultStore:
-    """Part files under ``<run_dir>/parts`` and their union ``<run_dir>/results.csv``."""
+    """Part files under ``<run_dir>/parts`` and their union ``<run_dir>/results.csv``.
+
+    Attributes:
+        quarantined: parts found invalid when the store opened, as ``(moved-to path, reason)``.
+    """
 
     def __init__(self, run_dir: str | os.PathLike) -> None:
         self.run_dir = Path(run_dir)
@@ -89,6 +182,23 @@ class ResultStore:
         self.parts.mkdir(parents=True, exist_ok=True)
         for stale in self.parts.glob(".*.tmp"):  # left by a killed writer; never a result
             stale.unlink()
+        self.quarantined: list[tuple[Path, str]] = []
+        for part in sorted(self.parts.glob("*.csv")):
+            try:
+                check_rows(part, part.name)
+            except DataFormatError as exc:
+                self.quarantined.append((self._quarantine(part, exc), str(exc)))
+
+    def _quarantine(self, part: Path, reason: DataFormatError) -> Path:
+        """Move a bad part to ``parts/corrupt/`` (never overwriting an earlier one), with a warning."""
+        folder = self.parts / "corrupt"
+        folder.mkdir(exist_ok=True)
+        dest, n = folder / part.name, 1
+        while dest.exists():
+            dest, n = folder / f"{part.name}.{n}", n + 1
+        os.replace(part, dest)
+        warnings.warn(f"corrupt result part ({reason}): moved to {dest}; its unit is recomputed", stacklevel=3)
+        return dest
 
     def done(self, key: UnitKey) -> bool:
         return (self.parts / key.filename()).is_file()
@@ -97,17 +207,24 @@ class ResultStore:
         atomic_write_text(self.parts / key.filename(), rows_to_csv(rows))
 
     def rows(self) -> list[dict[str, str]]:
+        """Rows of every part, checked (a part damaged since the store opened is refused)."""
         out: list[dict[str, str]] = []
         for part in sorted(self.parts.glob("*.csv")):
-            with open(part, encoding="utf-8", newline="") as f:
-                reader = csv.DictReader(f)
-                if tuple(reader.fieldnames or ()) != COLUMNS:
-                    raise ValueError(f"{part}: header {reader.fieldnames} is not the results header {list(COLUMNS)}")
-                out.extend(reader)
+            out.extend(check_rows(part, part.name))
         return out
 
     def consolidate(self) -> Path:
-        """Rewrite ``results.csv`` as the union of all parts; returns its path."""
+        """Rewrite ``results.csv`` as the union of all parts; returns its path.
+
+        An existing ``results.csv`` that fails :func:`check_rows` is reported (a warning) and
+        replaced, never appended to.
+        """
         path = self.run_dir / "results.csv"
-        atomic_write_text(path, rows_to_csv(self.rows()))
+        rows = self.rows()
+        if path.is_file():
+            try:
+                check_rows(path)
+            except DataFormatError as exc:
+                warnings.warn(f"{exc}; rewritten from the {len(list(self.parts.glob('*.csv')))} parts in {self.parts}", stacklevel=2)
+        atomic_write_text(path, rows_to_csv(rows))
         return path

@@ -105,10 +105,11 @@ def test_add_gram_upper_updates_the_upper_triangle_in_place(m: int, k: int, bloc
     steps=st.lists(st.floats(0.5, 1.0), min_size=1, max_size=20),
     seed=st.integers(0, 10_000),
     with_gram=st.booleans(),
+    explicit_inverse=st.booleans(),
 )
-def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps: list[float], seed: int, with_gram: bool) -> None:
+def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps: list[float], seed: int, with_gram: bool, explicit_inverse: bool) -> None:
     a, r = spd_factor(m, seed)
-    lazy = DeferredFactor(r, capacity=capacity, gram=a.clone() if with_gram else None)
+    lazy = DeferredFactor(r, capacity=capacity, gram=a.clone() if with_gram else None, explicit_inverse=explicit_inverse)
     x = samples(len(steps), m, seed)
     for xi, beta in zip(x, steps):
         a = beta * a + torch.outer(xi, xi)
@@ -119,6 +120,31 @@ def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps
     assert lazy.count == 0 and lazy.scale == 1.0
     assert (factor - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
     assert lower_is_zero(factor)
+
+
+@FAST
+@given(
+    m=st.integers(1, 20),
+    pending=st.lists(st.floats(0.5, 1.0), max_size=5),
+    k=st.integers(1, 30),
+    beta=st.floats(0.5, 1.0),
+    seed=st.integers(0, 10_000),
+    with_gram=st.booleans(),
+)
+def test_deferred_factor_add_block_matches_explicit_factor(m: int, pending: list[float], k: int, beta: float, seed: int, with_gram: bool) -> None:
+    a, r = spd_factor(m, seed)
+    lazy = DeferredFactor(r, capacity=8, gram=a.clone() if with_gram else None)
+    for xi, b in zip(samples(len(pending), m, seed + 7), pending):
+        a = b * a + torch.outer(xi, xi)
+        lazy.push(xi, b)
+    x = samples(k, m, seed)
+    a = beta * a + x.T @ x
+    got = lazy.add_block(x, beta)
+    assert (got - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
+    assert lazy.count == 0 and lazy.gram is not None
+    assert (torch.triu(lazy.gram) - torch.triu(a)).abs().max() <= TOL * float(a.abs().max())
+    x2 = samples(3, m, seed + 1)  # the kept Gram serves the next block
+    assert (lazy.add_block(x2) - torch.linalg.cholesky(a + x2.T @ x2, upper=True)).abs().max() <= TOL
 
 
 def test_deferred_factor_forget_only_scales_the_factor() -> None:
@@ -160,7 +186,7 @@ def test_solves() -> None:
     u = samples(2, 7, 5)
     lazy = DeferredFactor(r, capacity=4)  # builds the Sherman-Morrison row K of u[0]
     lazy.push(u[0])
-    got, h = woodbury_solve(r, lazy.correction[:1], u[1])
+    got, h = woodbury_solve(torch.cholesky_inverse(r, upper=True), lazy.correction[:1], u[1])
     assert (h - torch.linalg.solve(a, u[1])).abs().max() <= TOL
     assert (got - torch.linalg.solve(a + torch.outer(u[0], u[0]), u[1])).abs().max() <= TOL
 
@@ -181,8 +207,9 @@ def test_kernels_are_torchscript_compatible() -> None:
     ):
         scripted = torch.jit.script(fn)
         assert torch.allclose(scripted(*args), fn(*args), atol=1e-12, rtol=0)
-    q1, h1 = torch.jit.script(woodbury_solve)(r, x[:2], x[2])
-    q2, h2 = woodbury_solve(r, x[:2], x[2])
+    p = torch.linalg.inv(a)
+    q1, h1 = torch.jit.script(woodbury_solve)(p, x[:2], x[2])
+    q2, h2 = woodbury_solve(p, x[:2], x[2])
     assert torch.allclose(q1, q2, atol=1e-12, rtol=0) and torch.allclose(h1, h2, atol=1e-12, rtol=0)
     r1, g1 = torch.jit.script(rank_one_update)(r, x[0], 0.8, None)
     r2, g2 = rank_one_update(r, x[0], 0.8)

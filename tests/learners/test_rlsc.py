@@ -92,7 +92,7 @@ def test_long_stream_of_learn_one_equals_batch(kind: str) -> None:
 @pytest.mark.parametrize("how", ["update_small", "update_large", "learn_one"])
 def test_new_class_gets_a_column_and_still_equals_batch(kind: str, how: str) -> None:
     x, y = make_data(60, 5, n_classes=2, seed=2)
-    y[40:] = torch.tensor([7, 3] * 10)  # 7 and 3: never seen, and 3 sorts between old ones? (0, 1, 3, 7)
+    y[40:] = torch.tensor([7, 3] * 10)  # never seen; 7 arrives first but sorts after 3: columns (0, 1, 3, 7)
     inc = make_model(kind, 0.1, 20, 4).fit(x[:40], y[:40])
     assert inc.classes.tolist() == [0, 1]
     if how == "learn_one":
