@@ -33,7 +33,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from deltacl.data.recording import Recording
+from deltacl.data.recording import Recording, choose_subjects
 from deltacl.errors import ConfigError, DataFormatError
 
 #: The seven DELTA classes, in label order.
@@ -117,14 +117,7 @@ class DeltaDataset:
         if not self.root.is_dir():
             raise DataFormatError(self.root, "root", "an existing folder in the DELTA layout (P01/0/P01_00.h5 ...)", "no such folder")
         found = sorted(p.name for p in self.root.iterdir() if p.is_dir() and _SUBJECT_DIR.match(p.name))
-        if self._subjects is None:
-            if not found:
-                raise DataFormatError(self.root, "root", "subject folders named P01, P02, ...", "none")
-            return found
-        missing = [s for s in self._subjects if s not in found]
-        if missing:
-            raise DataFormatError(self.root, "subjects", f"subjects among {found}", missing)
-        return list(self._subjects)
+        return choose_subjects(self.root, found, self._subjects, "subject folders named P01, P02, ...")
 
     def day_files(self, subject: str) -> list[Path]:
         folder = self.root / subject

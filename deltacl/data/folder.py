@@ -66,7 +66,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from deltacl.data.recording import UNLABELED, Recording
+from deltacl.data.recording import UNLABELED, Recording, choose_subjects
 from deltacl.errors import DataFormatError
 
 SUFFIXES = (".h5", ".hdf5", ".npz")
@@ -377,14 +377,7 @@ class FolderDataset:
         if not self.root.is_dir():
             raise DataFormatError(self.root, "root", f"a folder of subject folders (relative paths resolve against the working directory: {self.root.resolve()})", "no such folder")
         found = sorted((p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith(".")), key=_natural_key)
-        if self._subjects is None:
-            if not found:
-                raise DataFormatError(self.root, "root", "one sub-folder per subject holding <day>.h5 / <day>.npz files", "no sub-folders")
-            return found
-        missing = [s for s in self._subjects if s not in found]
-        if missing:
-            raise DataFormatError(self.root, "subjects", f"subjects among {found}", missing)
-        return list(self._subjects)
+        return choose_subjects(self.root, found, self._subjects, "one sub-folder per subject holding <day>.h5 / <day>.npz files")
 
     def day_files(self, subject: str) -> list[Path]:
         """Day files of a subject in file-name (natural) order; refuses unknown extensions."""

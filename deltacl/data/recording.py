@@ -169,3 +169,18 @@ def _find_segments(labels: torch.Tensor, repetitions: torch.Tensor, run_starts: 
     starts = np.concatenate([[0], change])
     stops = np.concatenate([change, [len(lab)]])
     return [Segment(int(lab[a]), int(rep[a]), int(a), int(b)) for a, b in zip(starts, stops) if lab[a] != UNLABELED]
+
+
+def choose_subjects(root: object, found: list[str], wanted: list[str] | None, expected: str) -> list[str]:
+    """``wanted`` (all of ``found`` when ``None``), checked against the subjects found in ``root``.
+
+    ``expected`` says what a subject folder looks like, for the error when there is none.
+    """
+    if wanted is None:
+        if not found:
+            raise DataFormatError(root, "root", expected, "none found")
+        return list(found)
+    missing = [s for s in wanted if s not in found]
+    if missing:
+        raise DataFormatError(root, "subjects", f"subjects among {found}", missing)
+    return list(wanted)

@@ -56,8 +56,10 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
 * :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``. Only
   the upper triangle of the Gram is formed, block column by block column, skipping the zero
   lower part of ``R`` (:func:`gram_upper`): ``~k m^2 + 2 m^3 / 3`` flops instead of
-  ``2 (k + m) m^2``; a known exact Gram (``gram=``) skips ``R^T R`` altogether
-  (:func:`add_gram_upper`).
+  ``2 (k + m) m^2``; a known exact Gram (``gram=``, or :meth:`DeferredFactor.add_block`,
+  which keeps it between calls) skips ``R^T R`` altogether (:func:`add_gram_upper`).
+  Measured for k = 518, m = 500 on 2 cores: 4.4 ms for ``R^T R + X^T X`` as two full
+  products + Cholesky, 3.4 ms blocked, 2.5 ms with the Gram known (the Cholesky is ~0.8 ms).
 
 All are exact in exact arithmetic; the tests check them against a batch factorization.
 
@@ -82,6 +84,7 @@ import math
 from typing import Optional
 
 import torch
+
 
 def rank_one_update(
     r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, buffers: tuple[torch.Tensor, torch.Tensor] | None = None

@@ -28,28 +28,14 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from deltacl.data.recording import Segment  # (label, repetition, start, stop): here over windows
 from deltacl.errors import ConfigError
 
 Fold = tuple[torch.Tensor, torch.Tensor]
-
-
-@dataclass(frozen=True)
-class Segment:
-    """Windows ``start .. stop - 1`` of one (label, repetition)."""
-
-    label: int
-    repetition: int
-    start: int
-    stop: int
-
-    @property
-    def length(self) -> int:
-        return self.stop - self.start
 
 
 def overlap_gap(window: float, hop: float) -> int:
