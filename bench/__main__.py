@@ -19,6 +19,10 @@ import torch
 
 BENCHMARKS: dict[str, str] = {
     "update": "bench.update",
+    "predict": "bench.predict",
+    "controller": "bench.controller",
+    "selection": "bench.selection",
+    "study": "bench.study",
 }
 
 

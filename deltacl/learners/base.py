@@ -18,6 +18,7 @@ Labels are arbitrary non-negative integers; a label never seen before may arrive
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
@@ -97,7 +98,8 @@ class Learner(ABC):
             raise TypeError(f"{type(self).__name__}: {what} must be floating point, got {x.dtype}")
         if self.n_features is not None and x.shape[1] != self.n_features:
             raise ValueError(f"{type(self).__name__}: {what} has {x.shape[1]} features, the model was fitted on {self.n_features}")
-        if not bool(torch.isfinite(x).all()):
+        # one reduction is the fast path; the elementwise check only runs when the sum is not finite
+        if not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
             raise ValueError(f"{type(self).__name__}: {what} contains NaN or Inf")
         return x
 

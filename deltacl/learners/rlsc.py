@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from deltacl.learners.base import Learner, merge_classes, one_hot
-from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, rank_k_update, solve
+from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve
 
 _F64 = torch.float64
 
@@ -113,7 +113,8 @@ class RLSC(Learner):
         self._add_classes(y)
         gram = phi.T @ phi
         gram.diagonal().add_(self.lam)
-        self.factor = cholesky_upper(gram)
+        # the Gram is kept (2 MB at m = 500) so that a day's update needs no R^T R
+        self._deferred = DeferredFactor(cholesky_upper(gram), self.fold_every, gram=gram)
         self.targets = phi.T @ one_hot(y, self.classes)
         self.weights = solve(self.factor, self.targets)
         self.n_seen = int(x.shape[0])
@@ -137,7 +138,7 @@ class RLSC(Learner):
         phi = self.transform(x)
         self._add_classes(y)
         beta = self.forgetting
-        self.factor = rank_k_update(self.factor, phi, beta)
+        self._deferred.add_block(phi, beta)
         self.targets = torch.addmm(self.targets, phi.T, one_hot(y, self.classes), beta=beta)
         self.weights = solve(self.factor, self.targets)
         self.n_seen += int(x.shape[0])
@@ -286,6 +287,8 @@ class RLSC(Learner):
             "factor": torch.triu(self.factor),
             "targets": self.targets.clone(),
             "weights": self.weights.clone(),
+            # the kept Gram A (when known): a restored model then updates bit for bit like this one
+            **({"gram": self._deferred.gram.clone()} if self._deferred.gram is not None else {}),
         }
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> "RLSC":
@@ -297,7 +300,8 @@ class RLSC(Learner):
         self._load_feature_map(state)
         self.n_seen = int(state["n_seen"])
         self.classes = state["classes"].to(torch.int64).clone()
-        self.factor = state["factor"].to(_F64).clone()
+        gram = state.get("gram")
+        self._deferred = DeferredFactor(state["factor"].to(_F64).clone(), self.fold_every, gram=None if gram is None else gram.to(_F64).clone())
         self.targets = state["targets"].to(_F64).clone()
         self.weights = state["weights"].to(_F64).clone()
         self._buffers = None

@@ -204,7 +204,7 @@ def test_state_dict_round_trip(kind: str) -> None:
     torch.save(model.state_dict(), buffer)
     buffer.seek(0)
     state = torch.load(buffer, weights_only=True)
-    assert set(state) == (RF_KEYS if kind == "rf_rlsc" else STATE_KEYS)
+    assert set(state) - {"gram"} == (RF_KEYS if kind == "rf_rlsc" else STATE_KEYS)  # gram: kept when known
     fresh = (RLSC() if kind == "rlsc" else RFRLSC()).load_state_dict(state)
     assert torch.equal(fresh.predict(x), model.predict(x))
     assert torch.equal(fresh.scores(x), model.scores(x))
