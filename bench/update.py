@@ -4,10 +4,9 @@ One DELTA day's calibration set: 2 repetitions x 7 classes x 37 windows = 518 wi
 channels (uniform [0, 1] stand-ins), RF features with gamma = 0.5, lambda = 0.01, a model
 first fitted on a previous day's 518 windows. Methods:
 
-* daily update — ours: :meth:`RLSC.update` with the day's 518 feature rows (one blocked
-  rank-k re-factorization); the same with the Gram kept from ``fit`` and used by
-  :meth:`DeferredFactor.add_block` (a proposed two-line change to ``RLSC.fit``/``update``,
-  simulated here); (a) batch re-fit on all 1036 windows; (b) the original study's
+* daily update — ours: :meth:`RLSC.update` with the day's 518 feature rows (the Gram kept
+  since ``fit`` plus ``X^T X``, one Cholesky: :meth:`DeferredFactor.add_block`);
+  (a) batch re-fit on all 1036 windows; (b) the original study's
   per-sample rank-1 update ``choldate.cholupdate(R, x)`` followed by two triangular solves
   (``scipy.linalg.solve_triangular``, BLAS on one thread: its fastest setting here) per
   sample for ``W``.
@@ -35,8 +34,7 @@ import scipy.linalg
 import torch
 
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.learners.base import one_hot as base_one_hot
-from deltacl.learners.cholesky import DeferredFactor, rank_one_update, solve
+from deltacl.learners.cholesky import DeferredFactor, rank_one_update
 
 M, LAM, GAMMA = 500, 0.01, 0.5
 REPS, CLASSES, WINDOWS, CHANNELS = 2, 7, 37, 64
@@ -155,27 +153,6 @@ class SemiseparableStream:
         self.weights.add_(torch.outer(gain, residual))
 
 
-# -- the proposed change to RLSC.fit / RLSC.update (not applied in deltacl: files of others) --
-def keep_gram(model: RLSC, phi: torch.Tensor) -> RLSC:
-    """What ``fit`` would keep with the patch: its Gram ``phi^T phi + lambda I`` in the factor state."""
-    gram = phi.T @ phi
-    gram.diagonal().add_(model.lam)
-    model._deferred = DeferredFactor(model.factor, model.fold_every, gram=gram)
-    return model
-
-
-def update_keeping_gram(model: RLSC, x: torch.Tensor, y: torch.Tensor) -> RLSC:
-    """``RLSC.update``'s block branch with ``DeferredFactor.add_block`` instead of ``rank_k_update``."""
-    x, y = model._check_xy(x, y)
-    phi = model.transform(x)
-    model._add_classes(y)
-    model._deferred.add_block(phi, model.forgetting)
-    model.targets = torch.addmm(model.targets, phi.T, base_one_hot(y, model.classes), beta=model.forgetting)
-    model.weights = solve(model.factor, model.targets)
-    model.n_seen += int(x.shape[0])
-    return model
-
-
 def stream_times(step: Callable[[int], object], n: int) -> np.ndarray:
     """Per-sample wall times ``(n,)`` of ``step(i)`` for ``i < n``."""
     times = np.empty(n)
@@ -193,30 +170,26 @@ def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tenso
     phi_prev, phi_day = rf.transform(prev[0]), rf.transform(today[0])
     phi_all, y_all = torch.cat([phi_prev, phi_day]), torch.cat([prev[1], today[1]])
     base = RLSC(lam=LAM).fit(phi_prev, prev[1])
-    patched = keep_gram(RLSC(lam=LAM).fit(phi_prev, prev[1]), phi_prev)
 
     phi_np, y_np = phi_day.numpy(), today[1].numpy()
     fast = 3  # runs per round of the millisecond cases: their medians pool 3x more samples
     measured = interleaved_medians(
         {
             "ours": (lambda m: m.update(phi_day, today[1]), lambda: copy.deepcopy(base), fast),
-            "patched": (lambda m: update_keeping_gram(m, phi_day, today[1]), lambda: copy.deepcopy(patched), fast),
             "batch": (lambda _: RLSC(lam=LAM).fit(phi_all, y_all), lambda: None, fast),
             "features": (lambda x: rf.transform(x), lambda: today[0], fast),
             "choldate": (lambda s: choldate_day(s, phi_np, y_np), lambda: choldate_state(base), 1),
         },
         rounds=repeats,
     )
-    (t_ours, ours), (t_patch, patch), (t_batch, batch), (t_feat, _), (t_b, w_b) = (measured[k] for k in ("ours", "patched", "batch", "features", "choldate"))
+    (t_ours, ours), (t_batch, batch), (t_feat, _), (t_b, w_b) = (measured[k] for k in ("ours", "batch", "features", "choldate"))
     w_batch = batch.weights
-    err_patch = float((patch.weights - w_batch).abs().max())
 
     err_ours = float((ours.weights - w_batch).abs().max())
     err_b = float(np.abs(w_b - w_batch.numpy()).max())
     ok = t_b / t_ours >= DAILY_SPEEDUP and err_ours <= W_TOL
     return [
         Row("daily: ours, RLSC.update (blocked rank-k, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
-        Row("daily: ours + Gram kept (proposed fit/update patch)", t_patch, None, t_b / t_patch, err_patch, "(not applied)"),
         Row("daily: (a) batch re-fit on all 1036 windows", t_batch, None, t_b / t_batch, 0.0),
         Row("daily: (b) choldate.cholupdate + 2 solves / sample", t_b, None, 1.0, err_b),
         Row("daily: RF feature map of 518 windows (not in the above)", t_feat),
