@@ -100,38 +100,33 @@ def hyperparameter_table(runs: list[Path]) -> list[dict]:
     ]
 
 
+def write_csv(path: Path, rows: list[dict], fields: list[str] | None = None) -> Path:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields or list(rows[0]), restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+def write_markdown(path: Path, header: str, lines: list[str]) -> Path:
+    columns = header.count("|") - 1
+    path.write_text("\n".join([header, "|" + " --- |" * columns, *lines]) + "\n")
+    return path
+
+
 def write_tables(results, out: Path) -> list[Path]:
-    rows = comparisons(results.rows)
     written = []
     hyper = hyperparameter_table(results.runs)
     if hyper:
-        path = out / "hyperparameters.csv"
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(hyper[0]))
-            w.writeheader()
-            w.writerows(hyper)
-        md = ["| learner | subject | parameter | chosen (mean +- std over first days) | first days |", "| --- | --- | --- | --- | --- |"]
-        md += [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['mean']:.4g} +- {h['std']:.2g} | {h['n_first_days']} |" for h in hyper]
-        (out / "hyperparameters.md").write_text("\n".join(md) + "\n")
-        written += [path, out / "hyperparameters.md"]
-    if rows:
-        path = out / "statistics.csv"
-        keys = ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys, restval="")
-            w.writeheader()
-            w.writerows(rows)
-        md = ["| comparison | n | median diff | W | p | effect size (rank-biserial) |", "| --- | --- | --- | --- | --- | --- |"]
-        md += [f"| {r['comparison']} | {r['n']} | {r['median_difference']:+.4f} | {r['statistic']:.1f} | {r['p_value']:.3g} | {r['effect_size']:+.2f} |" for r in rows]
-        (out / "statistics.md").write_text("\n".join(md) + "\n")
-        written += [path, out / "statistics.md"]
-    table = per_day_table_rows(results)
-    path = out / "accuracy_per_day.csv"
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(table[0]))
-        w.writeheader()
-        w.writerows(table)
-    written.append(path)
+        written.append(write_csv(out / "hyperparameters.csv", hyper))
+        lines = [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['mean']:.4g} +- {h['std']:.2g} | {h['n_first_days']} |" for h in hyper]
+        written.append(write_markdown(out / "hyperparameters.md", "| learner | subject | parameter | chosen (mean +- std over first days) | first days |", lines))
+    stats = comparisons(results.rows)
+    if stats:
+        written.append(write_csv(out / "statistics.csv", stats, ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]))
+        lines = [f"| {r['comparison']} | {r['n']} | {r['median_difference']:+.4f} | {r['statistic']:.1f} | {r['p_value']:.3g} | {r['effect_size']:+.2f} |" for r in stats]
+        written.append(write_markdown(out / "statistics.md", "| comparison | n | median diff | W | p | effect size (rank-biserial) |", lines))
+    written.append(write_csv(out / "accuracy_per_day.csv", per_day_table_rows(results)))
     return written
 
 
