@@ -14,8 +14,6 @@ from typing import Any
 import torch
 from torch import nn
 
-from deltacl.learners.base import Learner
-
 F64 = torch.float64
 
 
@@ -34,15 +32,6 @@ def check_state(owner: object, state: dict[str, torch.Tensor], keys: set[str]) -
     missing = keys - set(state)
     if missing:
         raise KeyError(f"{type(owner).__name__}.load_state_dict: missing entries {sorted(missing)}")
-
-
-def refit_checks(learner: Learner, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``learner._check_xy`` ignoring the fitted width (``fit`` may change it); the state is untouched."""
-    saved, learner.n_features = learner.n_features, None
-    try:
-        return learner._check_xy(x, y)
-    finally:
-        learner.n_features = saved
 
 
 def columns(classes: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

@@ -24,7 +24,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from deltacl.baselines._common import F64, check_state, columns, decode_json, encode_json, refit_checks
+from deltacl.baselines._common import F64, check_state, columns, decode_json, encode_json
 from deltacl.learners.base import Learner, merge_classes
 
 
@@ -92,7 +92,7 @@ class KNN(Learner):
         self._module: KNNModule | None = None
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "KNN":
-        x, y = refit_checks(self, x, y)
+        x, y = self._check_fit_xy(x, y)
         self._set_reference(x.to(F64), y)
         return self
 

@@ -30,7 +30,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows, refit_checks
+from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows
 from deltacl.learners.base import Learner, merge_classes
 
 Stats = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # counts (c,), means (c, d), scatter (d, d)
@@ -74,7 +74,7 @@ class LDA(Learner):
         self._module: AffineScorer | None = None
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "LDA":
-        x, y = refit_checks(self, x, y)
+        x, y = self._check_fit_xy(x, y)
         self.classes, _ = merge_classes(None, y)
         self.n_features = int(x.shape[1])
         self._set_stats(batch_stats(x.to(F64), columns(self.classes, y), self.classes.shape[0]))

@@ -32,7 +32,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from deltacl.baselines._common import check_state, columns, decode_json, encode_json, grow_rows, refit_checks
+from deltacl.baselines._common import check_state, columns, decode_json, encode_json, grow_rows
 from deltacl.learners.base import Learner, merge_classes
 
 F32 = torch.float32
@@ -136,7 +136,7 @@ class MLP(Learner):
 
     # -- training ---------------------------------------------------------------------
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "MLP":
-        x, y = refit_checks(self, x, y)
+        x, y = self._check_fit_xy(x, y)
         classes, _ = merge_classes(None, y)
         generator = torch.Generator().manual_seed(self.seed)
         net = MLPNet(x.shape[1], self.hidden_layers, self.units, classes.shape[0], classes)

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from deltacl.baselines._common import F64, check_state, decode_json, encode_json, refit_checks
+from deltacl.baselines._common import F64, check_state, decode_json, encode_json
 from deltacl.learners.base import Learner
 
 TreeArrays = dict[str, torch.Tensor]  # children (T, N, 2), feature (T, N), threshold (T, N), value (T, N, c), depth ()
@@ -162,7 +162,7 @@ class RandomForest(Learner):
         )
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RandomForest":
-        x, y = refit_checks(self, x, y)
+        x, y = self._check_fit_xy(x, y)
         self._train(x.to(F64), y)
         return self
 

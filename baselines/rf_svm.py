@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows, refit_checks
+from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows
 from deltacl.learners.base import Learner, merge_classes
 from deltacl.learners.random_features import RandomFourierFeatures
 
@@ -167,7 +167,7 @@ class RFSVM(Learner):
         return torch.cat([phi, torch.full((phi.shape[0], 1), self.intercept_scaling, dtype=F64)], dim=1)
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RFSVM":
-        x, y = refit_checks(self, x, y)
+        x, y = self._check_fit_xy(x, y)
         self.feature_map = RandomFourierFeatures(x.shape[1], self.n_random, self.gamma, self.seed)
         self.n_features = int(x.shape[1])
         self.classes, _ = merge_classes(None, y)

@@ -103,6 +103,14 @@ class Learner(ABC):
             raise ValueError(f"{type(self).__name__}: {what} contains NaN or Inf")
         return x
 
+    def _check_fit_xy(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`_check_xy` ignoring the fitted width (``fit`` may change it); state untouched."""
+        saved, self.n_features = self.n_features, None
+        try:
+            return self._check_xy(x, y)
+        finally:
+            self.n_features = saved
+
     def _check_xy(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self._check_x(x)
         if not isinstance(y, torch.Tensor) or y.ndim != 1:

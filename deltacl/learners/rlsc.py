@@ -107,7 +107,7 @@ class RLSC(Learner):
         self._buffers = None
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RLSC":
-        x, y = self._check_xy(x, y) if self.n_features is None else self._refit_checks(x, y)
+        x, y = self._check_fit_xy(x, y)
         self.reset(x.shape[1])
         phi = self.transform(x)
         self._add_classes(y)
@@ -119,13 +119,6 @@ class RLSC(Learner):
         self.weights = solve(self.factor, self.targets)
         self.n_seen = int(x.shape[0])
         return self
-
-    def _refit_checks(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        saved, self.n_features = self.n_features, None  # fit() may change the input width
-        try:
-            return self._check_xy(x, y)
-        finally:
-            self.n_features = saved
 
     def update(self, x: torch.Tensor, y: torch.Tensor) -> "RLSC":
         """Exact update with a block ``x: (k, d)``; before any fit it starts from ``R0``."""
