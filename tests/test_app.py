@@ -83,7 +83,7 @@ def test_impossible_band_edge_fails_before_any_work(tmp_path):
 
 def test_bad_learner_value_fails_clearly(tmp_path):
     result = cli(["+scenario=days", "learner.lam=-1", *TINY[:-1]], tmp_path)
-    assert result.returncode == 2 and "lam (lambda) must be > 0" in result.stderr
+    assert result.returncode == 2 and "lam (lambda) must be a finite number > 0" in result.stderr
     assert "Traceback" not in result.stderr
 
 

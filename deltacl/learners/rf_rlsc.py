@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from deltacl.learners.random_features import RandomFourierFeatures
-from deltacl.learners.rlsc import RLSC
+from deltacl.learners.rlsc import RLSC, check_positive
 
 
 class RFRLSC(RLSC):
@@ -27,18 +27,23 @@ class RFRLSC(RLSC):
         gamma: kernel width.
         n_features: ``M``, the number of random features (500 in the paper).
         seed: seed of the random feature draw (stored in the state with the draw itself).
+        fit_intercept: append a constant 1 after the random features (see :class:`RLSC`).
+            Off by default: the random features already span near-constant functions, and
+            the bias changed RF-RLSC's later-day accuracy by less than 0.01 (README "Intercept").
         forgetting, rank_one_below: as in :class:`RLSC`.
     """
 
     name = "rf_rlsc"
 
-    def __init__(self, lam: float = 0.01, gamma: float = 0.5, n_features: int = 500, seed: int = 0, forgetting: float = 1.0, rank_one_below: int = 8) -> None:
-        super().__init__(lam=lam, forgetting=forgetting, rank_one_below=rank_one_below)
-        if int(n_features) != n_features or n_features < 1:
-            raise ValueError(f"RFRLSC: n_features (M) must be an integer >= 1, got {n_features}")
-        if not gamma > 0:
-            raise ValueError(f"RFRLSC: gamma must be > 0, got {gamma}")
-        self.gamma = float(gamma)
+    def __init__(
+        self, lam: float = 0.01, gamma: float = 0.5, n_features: int = 500, seed: int = 0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = False
+    ) -> None:
+        super().__init__(lam=lam, forgetting=forgetting, rank_one_below=rank_one_below, fit_intercept=fit_intercept)
+        if isinstance(n_features, bool) or not isinstance(n_features, (int, np.integer, float)) or not np.isfinite(n_features) or int(n_features) != n_features or n_features < 1:
+            raise ValueError(f"RFRLSC: n_features (M) must be an integer >= 1, got {n_features!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise ValueError(f"RFRLSC: seed must be an integer, got {seed!r}")
+        self.gamma = check_positive("RFRLSC", "gamma", gamma)
         self.n_random = int(n_features)
         self.seed = int(seed)
         self.feature_map: RandomFourierFeatures | None = None
@@ -47,11 +52,11 @@ class RFRLSC(RLSC):
         self.n_features = n_inputs
         self.feature_map = RandomFourierFeatures(n_inputs, self.n_random, self.gamma, self.seed)
 
-    def transform(self, x: torch.Tensor) -> torch.Tensor:
+    def _map(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_map(x.to(torch.float64))
 
     @property
-    def n_outputs(self) -> int:
+    def _n_mapped(self) -> int:
         return self.n_random
 
     def hyperparameters(self) -> dict[str, Any]:

@@ -1,7 +1,10 @@
 """Regularized least-squares classification with exact incremental updates.
 
 Batch RLSC solves ``W = (Phi^T Phi + lambda I)^{-1} Phi^T Y`` for one-hot targets ``Y`` and
-predicts ``argmax(phi(x)^T W)``. The incremental form (the paper's Algorithm 1) keeps the
+predicts ``argmax(phi(x)^T W)``. With ``fit_intercept`` (the default for linear RLSC) the
+feature vector is ``[phi(x), 1]``: the last row of ``W`` is a per-class bias, penalized by
+the same ``lambda`` as the other weights (a bias *feature*, so every update path below stays
+the same exact algebra; the paper's RLSC has none). The incremental form (the paper's Algorithm 1) keeps the
 upper Cholesky factor ``R`` of ``A = Phi^T Phi + lambda I`` and ``b = Phi^T Y``, starting
 from ``R0 = sqrt(lambda) I``, ``b0 = 0``; each update folds new samples into ``R`` and ``b``
 (with an optional forgetting factor ``beta``: ``A <- beta A + X^T X``, ``b <- beta b + X^T Y``)
@@ -33,6 +36,20 @@ from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve
 _F64 = torch.float64
 
 
+class BiasFeature(nn.Module):
+    """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended."""
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        return torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=phi.dtype, device=phi.device)], dim=1)
+
+
+def check_positive(owner: str, name: str, value: float) -> float:
+    """``value`` as a finite float ``> 0``, else a ``ValueError`` naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)) or not value > 0:
+        raise ValueError(f"{owner}: {name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
 class LinearScorer(nn.Module):
     """TorchScript-able ``features (n, d) -> scores (n, c)``: a feature map, then ``phi W``."""
 
@@ -50,7 +67,11 @@ class RLSC(Learner):
     """Linear RLSC on the raw features.
 
     Args:
-        lam: ridge parameter ``lambda > 0``.
+        lam: ridge parameter ``lambda > 0`` (finite).
+        fit_intercept: append a constant 1 to the features (a per-class bias, regularized
+            with the rest). On [0, 1] min-max features linear RLSC needs it: without it every
+            decision boundary passes through the origin (measured on flexemg and the synthetic
+            default: README "Intercept").
         forgetting: ``beta`` in (0, 1]; 1.0 = no forgetting (the paper). Applied once per
             ``update`` call (per day in the days scenario) and once per ``learn_one`` sample.
         rank_one_below: updates with fewer samples than this use rank-one updates; larger
@@ -65,34 +86,63 @@ class RLSC(Learner):
     fold_every: int = 128
     _deferred: DeferredFactor | None = None  # the state behind :attr:`factor`
 
-    def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8) -> None:
+    def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = True) -> None:
         super().__init__()
-        if not lam > 0:
-            raise ValueError(f"{type(self).__name__}: lam (lambda) must be > 0, got {lam}")
-        if not 0 < forgetting <= 1:
-            raise ValueError(f"{type(self).__name__}: forgetting must be in (0, 1], got {forgetting}")
-        self.lam = float(lam)
+        name = type(self).__name__
+        self.lam = check_positive(name, "lam (lambda)", lam)
+        if isinstance(forgetting, bool) or not isinstance(forgetting, numbers.Real) or not 0 < forgetting <= 1:
+            raise ValueError(f"{name}: forgetting must be in (0, 1], got {forgetting!r}")
+        if isinstance(rank_one_below, bool) or not isinstance(rank_one_below, numbers.Integral) or rank_one_below < 1:
+            raise ValueError(f"{name}: rank_one_below must be an integer >= 1, got {rank_one_below!r}")
+        if not isinstance(fit_intercept, (bool, np.bool_)):
+            raise ValueError(f"{name}: fit_intercept must be true or false, got {fit_intercept!r}")
         self.forgetting = float(forgetting)
         self.rank_one_below = int(rank_one_below)
+        self.fit_intercept = bool(fit_intercept)
         self.factor: torch.Tensor | None = None  # R (m, m), upper
         self.targets: torch.Tensor | None = None  # b (m, c)
         self.weights: torch.Tensor | None = None  # W (m, c)
         self.n_seen = 0
         self._buffers: tuple[torch.Tensor, torch.Tensor] | None = None
 
-    # -- feature map (identity here; random features in RF-RLSC) -------------------------
+    # -- feature map (identity here; random features in RF-RLSC), then the bias -----------
     def _build_feature_map(self, n_inputs: int) -> None:
         self.n_features = n_inputs
 
-    def transform(self, x: torch.Tensor) -> torch.Tensor:
-        """Features the linear model sees: ``(n, d) -> (n, m)`` float64."""
+    def _map(self, x: torch.Tensor) -> torch.Tensor:
+        """The feature map before the bias: ``(n, d) -> (n, m_map)`` float64."""
         return x.to(_F64)
 
     @property
-    def n_outputs(self) -> int:
-        """``m``, the dimension of the linear model."""
+    def _n_mapped(self) -> int:
         assert self.n_features is not None
         return self.n_features
+
+    def transform(self, x: torch.Tensor) -> torch.Tensor:
+        """Features the linear model sees: ``(n, d) -> (n, m)`` float64 (the bias column last)."""
+        phi = self._map(x)
+        if self.fit_intercept:
+            phi = torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=_F64)], dim=1)
+        return phi
+
+    @property
+    def n_outputs(self) -> int:
+        """``m``, the dimension of the linear model (the mapped features, plus 1 with the bias)."""
+        return self._n_mapped + int(self.fit_intercept)
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int) -> int:
+        """Peak bytes of a fit on ``n_train`` windows of ``n_inputs`` features (float64).
+
+        Factor, kept Gram, its inverse and a Cholesky workspace: ``4 m^2``; the features of the
+        block and their one-hot products: ``2 n m``; the feature map's draw ``d m``.
+        """
+        saved = self.n_features
+        self.n_features = int(n_inputs)
+        try:
+            m = self.n_outputs
+        finally:
+            self.n_features = saved
+        return 8 * (4 * m * m + 2 * int(n_train) * m + int(n_inputs) * m)
 
     # -- training ---------------------------------------------------------------------
     def reset(self, n_inputs: int) -> None:
@@ -263,7 +313,7 @@ class RLSC(Learner):
 
     # -- state ------------------------------------------------------------------------
     def hyperparameters(self) -> dict[str, Any]:
-        return {"lam": self.lam, "forgetting": self.forgetting}
+        return {"lam": self.lam, "forgetting": self.forgetting, "fit_intercept": self.fit_intercept}
 
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
@@ -274,6 +324,7 @@ class RLSC(Learner):
         return {
             "lam": torch.tensor(self.lam, dtype=_F64),
             "forgetting": torch.tensor(self.forgetting, dtype=_F64),
+            "fit_intercept": torch.tensor(int(self.fit_intercept)),  # 0-d int64: 1 = the bias feature is the last column
             "n_inputs": torch.tensor(self.n_features),
             "n_seen": torch.tensor(self.n_seen),
             "classes": self.classes.clone(),
@@ -290,6 +341,8 @@ class RLSC(Learner):
             raise KeyError(f"{type(self).__name__}.load_state_dict: missing entries {sorted(missing)}")
         self.lam = float(state["lam"])
         self.forgetting = float(state["forgetting"])
+        # checkpoints written before the intercept existed hold the paper's form (no bias)
+        self.fit_intercept = bool(state["fit_intercept"]) if "fit_intercept" in state else False
         self._load_feature_map(state)
         self.n_seen = int(state["n_seen"])
         self.classes = state["classes"].to(torch.int64).clone()
@@ -308,4 +361,7 @@ class RLSC(Learner):
 
     def as_module(self) -> nn.Module:
         self._check_fitted()
-        return LinearScorer(self._feature_module(), self.weights, self.classes)
+        features = self._feature_module()
+        if self.fit_intercept:
+            features = nn.Sequential(features, BiasFeature())
+        return LinearScorer(features, self.weights, self.classes)

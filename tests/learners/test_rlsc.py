@@ -15,7 +15,9 @@ from deltacl.learners import RFRLSC, RLSC
 F64 = torch.float64
 TOL = 1e-8
 FAST = settings(max_examples=30, deadline=None)
-STATE_KEYS = {"lam", "forgetting", "n_inputs", "n_seen", "classes", "factor", "targets", "weights"}
+STATE_KEYS = {"lam", "forgetting", "fit_intercept", "n_inputs", "n_seen", "classes", "factor", "targets", "weights"}
+#: both models with and without the bias feature (RLSC's default has one, RF-RLSC's not)
+KINDS = ["rlsc", "rlsc_no_bias", "rf_rlsc", "rf_rlsc_bias"]
 RF_KEYS = STATE_KEYS | {"gamma", "seed", "omega", "phase"}
 
 # one step after the first block: ("update", k) or ("learn_one", how many in a row)
@@ -23,7 +25,10 @@ STEP = st.one_of(st.tuples(st.just("update"), st.integers(1, 30)), st.tuples(st.
 
 
 def make_model(kind: str, lam: float, n_features: int, fold_every: int, forgetting: float = 1.0) -> RLSC:
-    model = RLSC(lam=lam, forgetting=forgetting) if kind == "rlsc" else RFRLSC(lam=lam, gamma=0.5, n_features=n_features, seed=3, forgetting=forgetting)
+    if kind.startswith("rlsc"):
+        model = RLSC(lam=lam, forgetting=forgetting, fit_intercept=kind == "rlsc")
+    else:
+        model = RFRLSC(lam=lam, gamma=0.5, n_features=n_features, seed=3, forgetting=forgetting, fit_intercept=kind == "rf_rlsc_bias")
     model.fold_every = fold_every  # small values exercise the fold of the deferred factor
     return model
 
@@ -58,7 +63,7 @@ def run_steps(model: RLSC, x: torch.Tensor, y: torch.Tensor, first: int, steps: 
 
 @FAST
 @given(
-    kind=st.sampled_from(["rlsc", "rf_rlsc"]),
+    kind=st.sampled_from(KINDS),
     d=st.integers(3, 12),
     n_features=st.integers(3, 40),
     lam=st.floats(1e-2, 10.0),
@@ -76,7 +81,7 @@ def test_any_update_sequence_equals_batch_fit(kind: str, d: int, n_features: int
     assert_equal_models(inc, make_model(kind, lam, n_features, 64).fit(x, y))
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_long_stream_of_learn_one_equals_batch(kind: str) -> None:
     x, y = make_data(400, 6, n_classes=4, seed=1)
     inc = make_model(kind, 0.01, 30, 64).fit(x[:20], y[:20])
@@ -88,7 +93,7 @@ def test_long_stream_of_learn_one_equals_batch(kind: str) -> None:
     assert_equal_models(inc, make_model(kind, 0.01, 30, 64).fit(x, y))
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("how", ["update_small", "update_large", "learn_one"])
 def test_new_class_gets_a_column_and_still_equals_batch(kind: str, how: str) -> None:
     x, y = make_data(60, 5, n_classes=2, seed=2)
@@ -107,7 +112,7 @@ def test_new_class_gets_a_column_and_still_equals_batch(kind: str, how: str) -> 
     assert_equal_models(inc, make_model(kind, 0.1, 20, 64).fit(x, y))
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("k", [3, 25])  # the rank-one branch and the re-factor branch
 def test_update_before_fit_equals_fit(kind: str, k: int) -> None:
     x, y = make_data(k, 4, n_classes=3, seed=4)
@@ -124,7 +129,7 @@ def test_learn_one_before_fit_equals_fit() -> None:
 
 @FAST
 @given(
-    kind=st.sampled_from(["rlsc", "rf_rlsc"]),
+    kind=st.sampled_from(KINDS),
     beta=st.floats(0.7, 0.999),
     first=st.integers(5, 30),
     steps=st.lists(STEP, min_size=1, max_size=6),
@@ -161,7 +166,7 @@ def fitted(kind: str = "rf_rlsc") -> tuple[RLSC, torch.Tensor, torch.Tensor]:
     return make_model(kind, 0.1, 16, 64).fit(x[:20], y[:20]), x, y
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_bad_inputs_raise_with_a_message(kind: str) -> None:
     model, x, y = fitted(kind)
     before = model.weights.clone()
@@ -195,7 +200,7 @@ def test_bad_inputs_raise_with_a_message(kind: str) -> None:
     model.learn_one(x[1], torch.tensor(2))
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_state_dict_round_trip(kind: str) -> None:
     model, x, y = fitted(kind)
     for i in range(20, 25):  # deferred samples: the state must fold them
@@ -204,8 +209,9 @@ def test_state_dict_round_trip(kind: str) -> None:
     torch.save(model.state_dict(), buffer)
     buffer.seek(0)
     state = torch.load(buffer, weights_only=True)
-    assert set(state) - {"gram"} == (RF_KEYS if kind == "rf_rlsc" else STATE_KEYS)  # gram: kept when known
-    fresh = (RLSC() if kind == "rlsc" else RFRLSC()).load_state_dict(state)
+    assert set(state) - {"gram"} == (RF_KEYS if kind.startswith("rf") else STATE_KEYS)  # gram: kept when known
+    fresh = (RLSC(fit_intercept=kind != "rlsc") if kind.startswith("rlsc") else RFRLSC(fit_intercept=kind != "rf_rlsc_bias")).load_state_dict(state)
+    assert fresh.fit_intercept == model.fit_intercept  # from the state, not the constructor
     assert torch.equal(fresh.predict(x), model.predict(x))
     assert torch.equal(fresh.scores(x), model.scores(x))
     for i in range(25, 30):  # and both keep learning alike
@@ -215,7 +221,7 @@ def test_state_dict_round_trip(kind: str) -> None:
     assert_equal_models(fresh, make_model(kind, 0.1, 16, 64).fit(x, y))
 
 
-@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc"])
+@pytest.mark.parametrize("kind", KINDS)
 def test_as_module_scripts_and_gives_the_same_scores(kind: str) -> None:
     model, x, y = fitted(kind)
     model.learn_one(x[25], int(y[25]))
@@ -235,3 +241,41 @@ def test_factor_read_folds_and_assignment_replaces_the_state() -> None:
     assert torch.equal(model.factor, r)
     model.refresh_weights()
     assert_equal_models(model, make_model("rf_rlsc", 0.1, 16, 64).fit(x[:21], y[:21]))
+
+
+@pytest.mark.parametrize("kind", ["rlsc", "rf_rlsc_bias"])
+def test_intercept_equals_ridge_on_a_ones_column_in_numpy(kind: str) -> None:
+    """Independent reference: ``W = (Z^T Z + lambda I)^{-1} Z^T Y`` with ``Z = [phi(x), 1]`` in numpy."""
+    x, y = make_data(60, 5, 3, seed=11)
+    model = make_model(kind, 0.3, 20, 64).fit(x[:30], y[:30]).update(x[30:], y[30:])
+    phi = (x.numpy() if kind == "rlsc" else model.feature_map(x).numpy())
+    z = np.hstack([phi, np.ones((60, 1))])
+    targets = np.eye(3)[y.numpy()]
+    w = np.linalg.solve(z.T @ z + 0.3 * np.eye(z.shape[1]), z.T @ targets)
+    assert model.weights.shape == (phi.shape[1] + 1, 3)
+    assert np.abs(model.weights.numpy() - w).max() <= TOL
+    assert np.abs(model.scores(x).numpy() - z @ w).max() <= TOL
+
+
+def test_intercept_fixes_a_boundary_the_origin_cannot_pass() -> None:
+    """Two classes on [0, 1] split at x = 0.5 along a line through the origin: without a bias
+    RLSC scores both classes proportionally to x, so one class wins everywhere."""
+    x = torch.linspace(0.01, 1, 200, dtype=F64)[:, None]
+    y = (x[:, 0] > 0.5).long()
+    acc = {bias: float((RLSC(lam=1e-3, fit_intercept=bias).fit(x, y).predict(x) == y).double().mean()) for bias in (False, True)}
+    assert acc[True] >= 0.99 and acc[False] <= 0.75, acc
+
+
+def test_state_without_intercept_key_loads_as_the_paper_form() -> None:
+    model, x, y = fitted("rlsc_no_bias")
+    state = model.state_dict()
+    del state["fit_intercept"]  # a checkpoint written before the intercept existed
+    fresh = RLSC().load_state_dict(state)
+    assert fresh.fit_intercept is False and torch.equal(fresh.scores(x), model.scores(x))
+
+
+@pytest.mark.parametrize("bad", [float("inf"), float("nan"), 0.0, -1.0, "1", True])
+@pytest.mark.parametrize("name", ["lam", "gamma"])
+def test_non_finite_or_non_positive_hyperparameters_are_refused(name: str, bad: object) -> None:
+    with pytest.raises(ValueError, match=name):
+        RFRLSC(**{name: bad})
