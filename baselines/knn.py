@@ -24,6 +24,7 @@ from typing import Any
 import torch
 from torch import nn
 
+from deltacl.errors import UnsupportedSetting
 from deltacl.baselines._common import F64, check_state, columns, decode_json, encode_json
 from deltacl.learners.base import Learner, merge_classes
 
@@ -106,7 +107,7 @@ class KNN(Learner):
 
     def _set_reference(self, reference: torch.Tensor, labels: torch.Tensor) -> None:
         if reference.shape[0] < self.k:
-            raise ValueError(f"KNN: k={self.k} neighbours need at least {self.k} reference windows, got {reference.shape[0]}")
+            raise UnsupportedSetting(f"KNN: k={self.k} neighbours need at least {self.k} reference windows, got {reference.shape[0]}")
         self.reference, self.labels = reference, labels
         self.n_features = int(reference.shape[1])
         self.classes, _ = merge_classes(None, labels)

@@ -52,3 +52,8 @@ class ConfigError(DeltaclError, ValueError):
         if got is not None:
             message += f", got {got!r}"
         super().__init__(message)
+
+
+class UnsupportedSetting(DeltaclError, ValueError):
+    """A hyperparameter value the data at hand cannot support (e.g. kNN's ``k`` above the
+    number of reference windows): model selection skips that grid point with a note."""

@@ -199,6 +199,13 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
         "method": result.method,
         "grid_points": len(result.rows),
         "folds": result.n_folds,
+        # what the folds and the tie rule actually were (fewer folds / a smaller gap on short data)
+        "fold_rule": result.extra.get("fold_rule"),
+        "gap": result.extra.get("gap"),
+        "fold_note": result.extra.get("fold_note", ""),
+        "tie_break": result.extra.get("tie_break"),
+        "tied": result.n_tied,
+        "skipped_points": sum(1 for r in result.rows if r.note),
         "elapsed_s": result.elapsed_s,
     }
     if config.learner_name == "rf_rlsc" and config.selection.m_study_n_features:

@@ -5,7 +5,7 @@ for quick runs) instantiate :class:`ModelSelection`; ``conf/selection/none.yaml`
 target (``name: none``: the learner config's values are used as written).
 
 Example:
-    >>> sel = ModelSelection(name="demo", folds=4, gap=1, grids={"rlsc": {"lam": {"logspace": [-2, 1, 4]}}})
+    >>> sel = ModelSelection(name="demo", n_folds=4, grids={"rlsc": {"lam": {"logspace": [-2, 1, 4]}}})
     >>> y = torch.arange(3).repeat_interleave(16); reps = torch.arange(2).repeat_interleave(8).repeat(3)
     >>> x = torch.rand(48, 4, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
     >>> res = sel.select("rlsc", {"lam": 1.0, "forgetting": 1.0}, x, y, reps)
@@ -22,10 +22,10 @@ from typing import Any
 import torch
 
 from deltacl.errors import ConfigError
-from deltacl.selection.folds import Fold, segment_block_folds
+from deltacl.selection.folds import FOLD_RULES, Fold, FoldPlan, make_folds
 from deltacl.selection.grids import expand_grid, grid_size
 from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path, torch_threads
-from deltacl.selection.search import PENALTY, TIE_TOL, SearchResult, learner_class, grid_search, no_search
+from deltacl.selection.search import PENALTY, TIE_BREAKS, TIE_TOL, SearchResult, learner_class, grid_search, no_search
 
 
 def _plain(value: Any) -> Any:
@@ -51,9 +51,15 @@ class ModelSelection:
 
     Args:
         name: the config's name (recorded with every result).
-        folds: ``K`` of K-fold CV on day 1's calibration split (10 in the paper).
-        gap: windows left out on each side of a validation block (``window / hop - 1``; see
-            :mod:`~deltacl.selection.folds`).
+        folds: the fold rule, ``"segments"`` (whole class x repetition segments out, the
+            default) or ``"blocks"`` (blocks inside each segment, deltacl 0.1); see
+            :mod:`~deltacl.selection.folds`.
+        n_folds: ``K`` of K-fold CV on day 1's calibration split (10 in the paper); lowered,
+            with a note in the selection record, when the data are too short.
+        gap: ``blocks`` only: windows left out on each side of a validation block
+            (``window / hop - 1``).
+        tie_break: how grid points tied on the score are ordered, one of
+            :data:`~deltacl.selection.search.TIE_BREAKS` (default ``squared_error``).
         penalty: score = mean - ``penalty`` * std over the folds (2 in the paper).
         std_ddof: delta degrees of freedom of that std (0: population std).
         tie_tol: scores within this of the best are tied (then the simplest wins, see
@@ -73,30 +79,41 @@ class ModelSelection:
     def __init__(
         self,
         name: str = "paper",
-        folds: int = 10,
+        folds: str = "segments",
+        n_folds: int = 10,
         gap: int = 3,
         penalty: float = PENALTY,
         std_ddof: int = 0,
         tie_tol: float = TIE_TOL,
+        tie_break: str = "squared_error",
         fast_path: bool = True,
         grids: Mapping[str, Mapping[str, Any]] | None = None,
         m_study: Mapping[str, Any] | None = None,
         threads: int | None = None,
         description: str = "",
     ) -> None:
-        if int(folds) != folds or folds < 2:
-            raise ConfigError("selection.folds", "an integer >= 2", folds)
+        if folds not in FOLD_RULES:
+            hint = " (the fold count is selection.n_folds)" if isinstance(folds, (int, float)) and not isinstance(folds, bool) else ""
+            raise ConfigError("selection.folds", f"a fold rule, one of {list(FOLD_RULES)}{hint}", folds)
+        if isinstance(n_folds, bool) or not isinstance(n_folds, (int, float)) or int(n_folds) != n_folds or n_folds < 2:
+            raise ConfigError("selection.n_folds", "an integer >= 2", n_folds)
+        if tie_break not in TIE_BREAKS:
+            raise ConfigError("selection.tie_break", f"one of {list(TIE_BREAKS)}", tie_break)
         if int(gap) != gap or gap < 0:
             raise ConfigError("selection.gap", "an integer >= 0", gap)
         if not penalty >= 0:
             raise ConfigError("selection.penalty", "a number >= 0", penalty)
         if int(std_ddof) != std_ddof or std_ddof not in (0, 1):
             raise ConfigError("selection.std_ddof", "0 or 1", std_ddof)
-        if not tie_tol >= 0:
+        if not penalty < float("inf"):
+            raise ConfigError("selection.penalty", "a finite number >= 0", penalty)
+        if not 0 <= tie_tol < float("inf"):
             raise ConfigError("selection.tie_tol", "a number >= 0", tie_tol)
         self.name = str(name)
-        self.folds = int(folds)
+        self.fold_rule = str(folds)
+        self.folds = int(n_folds)
         self.gap = int(gap)
+        self.tie_break = str(tie_break)
         self.penalty = float(penalty)
         self.std_ddof = int(std_ddof)
         self.tie_tol = float(tie_tol)
@@ -118,11 +135,14 @@ class ModelSelection:
 
     def __repr__(self) -> str:
         sizes = {k: grid_size(g) if g else 0 for k, g in self.grids.items()}
-        return f"ModelSelection(name={self.name!r}, folds={self.folds}, gap={self.gap}, penalty={self.penalty}, grid sizes={sizes})"
+        return f"ModelSelection(name={self.name!r}, folds={self.fold_rule!r}, n_folds={self.folds}, gap={self.gap}, tie_break={self.tie_break!r}, penalty={self.penalty}, grid sizes={sizes})"
 
     def describe(self) -> dict[str, Any]:
         """What a result row should record about the selection."""
-        return {"selection": self.name, "folds": self.folds, "gap": self.gap, "penalty": self.penalty, "std_ddof": self.std_ddof, "tie_tol": self.tie_tol, "threads": self.threads}
+        return {
+            "selection": self.name, "fold_rule": self.fold_rule, "folds": self.folds, "gap": self.gap, "tie_break": self.tie_break,
+            "penalty": self.penalty, "std_ddof": self.std_ddof, "tie_tol": self.tie_tol, "threads": self.threads,
+        }
 
     # -- pieces -----------------------------------------------------------------------
     def grid_for(self, learner_name: str) -> dict[str, list[Any]]:
@@ -134,7 +154,11 @@ class ModelSelection:
 
     def make_folds(self, y: torch.Tensor, repetitions: torch.Tensor) -> list[Fold]:
         """The configured folds of a calibration split (see :mod:`~deltacl.selection.folds`)."""
-        return segment_block_folds(y, repetitions, self.folds, self.gap)
+        return self.plan_folds(y, repetitions).folds
+
+    def plan_folds(self, y: torch.Tensor, repetitions: torch.Tensor) -> FoldPlan:
+        """The folds and what was used to make them (fewer folds / a smaller gap on short data)."""
+        return make_folds(self.fold_rule, y, repetitions, self.folds, self.gap)
 
     # -- the entry points ---------------------------------------------------------------
     def select(self, learner_name: str, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> SearchResult:
@@ -162,14 +186,15 @@ class ModelSelection:
             raise ConfigError("learner", f"a registered learner to select, one of {sorted(registry())}", learner_name)
         self._check_grid_keys(learner_name, cls, grid)
         x, y, repetitions = _check_data(x, y, repetitions)
-        folds = self.make_folds(y, repetitions)
-        options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol}
+        plan = self.plan_folds(y, repetitions)
+        options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol, "tie_break": self.tie_break}
         with torch_threads(self.threads):
             if self.fast_path and supports_fast_path(learner_name, grid):
-                result = rlsc_grid_search(learner_name, base, grid, x, y, folds, **options)
+                result = rlsc_grid_search(learner_name, base, grid, x, y, plan.folds, **options)
             else:
-                result = grid_search(cls, base, grid, x, y, folds, learner_name=learner_name, **options)
+                result = grid_search(cls, base, grid, x, y, plan.folds, learner_name=learner_name, **options)
         result.extra.update(self.describe())
+        result.extra.update(folds=plan.n_folds, gap=plan.gap, fold_note=plan.note)
         return result
 
     def m_study(self, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor, lam: float | None = None, gamma: float | None = None) -> FeatureCountStudy:

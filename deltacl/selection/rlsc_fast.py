@@ -121,11 +121,20 @@ def fold_accuracies(phi: torch.Tensor | None, y: torch.Tensor, folds: Sequence[F
     ``gram``: an ``(n, n)`` kernel to use instead of features (the exact Gaussian kernel for
     kernel RLSC; ``phi`` is then ``None`` and every fold is solved on the dual side).
     """
+    return fold_evaluations(phi, y, folds, lams, side, gram)[0]
+
+
+def fold_evaluations(
+    phi: torch.Tensor | None, y: torch.Tensor, folds: Sequence[Fold], lams: torch.Tensor, side: str = "auto", gram: torch.Tensor | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(accuracy, squared error, margin)``, each ``(L, K)``, as :func:`fold_accuracies`; the
+    last two as :func:`~deltacl.selection.search.score_statistics` computes them."""
     if side not in SIDES:
         raise ValueError(f"rlsc_fast: side must be one of {SIDES}, got {side!r}")
     if (phi is None) == (gram is None):
         raise ValueError("rlsc_fast: pass exactly one of phi (features) and gram (a kernel)")
     out = np.empty((lams.shape[0], len(folds)))
+    sq_errors, margins = np.empty_like(out), np.empty_like(out)
     for k, (train, val) in enumerate(folds):
         dual = phi is None or side == "dual" or (side == "auto" and train.shape[0] < phi.shape[1])
         if dual:
@@ -134,8 +143,14 @@ def fold_accuracies(phi: torch.Tensor | None, y: torch.Tensor, folds: Sequence[F
             spectrum = dual_spectrum(gram[train][:, train], gram[val][:, train], y[train])
         else:
             spectrum = primal_spectrum(phi[train], phi[val], y[train])
-        out[:, k] = balanced_accuracies(spectrum.predictions(lams), y[val]).numpy()
-    return out
+        scores = spectrum.scores(lams)  # (L, n_va, c)
+        out[:, k] = balanced_accuracies(spectrum.classes[scores.argmax(dim=2)], y[val]).numpy()
+        onehot = (y[val][:, None] == spectrum.classes[None, :]).to(_F64)
+        sq_errors[:, k] = ((scores - onehot) ** 2).sum(2).mean(1).numpy()
+        true = (scores * onehot).sum(2)
+        other = scores.masked_fill(onehot.bool()[None], float("-inf")).max(2).values if scores.shape[2] > 1 else torch.zeros_like(true)
+        margins[:, k] = (true - other).mean(1).numpy()
+    return out, sq_errors, margins
 
 
 # -- the search -------------------------------------------------------------------------
@@ -175,6 +190,7 @@ def rlsc_grid_search(
     tol: float = TIE_TOL,
     side: str = "auto",
     num_threads: int | None = None,
+    tie_break: str = "simplicity",
 ) -> SearchResult:
     """The fast path of :func:`~deltacl.selection.search.grid_search` for ``rlsc`` / ``rf_rlsc``.
 
@@ -201,13 +217,13 @@ def rlsc_grid_search(
     with torch_threads(num_threads):
         for combo in grid_points(others):
             phi = feature_matrix(learner_name, {**base, **combo, "lam": lams[0]}, x)
-            accuracies[tuple(combo.values())] = fold_accuracies(phi, y, folds, lam_t, side)
+            accuracies[tuple(combo.values())] = fold_evaluations(phi, y, folds, lam_t, side)
     rows = []
     for point in grid_points(grid):
         lam_index = lams.index(float(point["lam"])) if "lam" in point else 0
-        acc = accuracies[tuple(point[k] for k in others)][lam_index]
-        rows.append(Row(point, tuple(float(a) for a in acc), penalty, ddof))
-    index = choose(learner_name, rows, tol)
+        acc, sq, margin = (a[lam_index] for a in accuracies[tuple(point[k] for k in others)])
+        rows.append(Row(point, tuple(float(a) for a in acc), penalty, ddof, tuple(float(v) for v in sq), tuple(float(v) for v in margin)))
+    index = choose(learner_name, rows, tol, tie_break=tie_break)
     return SearchResult(learner_name, base, {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "fast", len(folds))
 
 
@@ -274,6 +290,6 @@ def feature_count_study(
 
 __all__ = [
     "FAST_PARAMS", "FeatureCountStudy", "FoldSpectrum", "balanced_accuracies", "dual_spectrum", "feature_count_study",
-    "feature_matrix", "fold_accuracies", "gaussian_kernel", "kernel_rlsc_cv", "primal_spectrum", "rlsc_grid_search",
+    "feature_matrix", "fold_accuracies", "fold_evaluations", "gaussian_kernel", "kernel_rlsc_cv", "primal_spectrum", "rlsc_grid_search",
     "supports_fast_path",
 ]

@@ -6,15 +6,29 @@ and tested on its validation set; its *score* is ``mean - penalty * std`` over t
 (``penalty = 2``, the paper's robust choice; ``std`` with ``ddof = 0`` by default).
 
 Choice: the highest score wins; grid points within ``tol = 1e-12`` of the best score are
-tied, and ties go to the smallest :func:`simplicity_key` (the simplest model), then to the
-earliest grid point. CV scores often saturate at 1.0, so this rule decides many choices.
+tied, and the tie rule (``selection.tie_break``, :data:`TIE_BREAKS`) decides among them:
+
+* ``squared_error`` (the default): the lowest mean validation squared error of the class
+  scores against one-hot targets (the loss RLSC minimizes; a Brier score for learners whose
+  scores are class probabilities), a continuous value that rarely ties;
+* ``margin``: the highest mean validation margin (true-class score minus the best other);
+* ``simplicity``: the smallest :func:`simplicity_key` (strongest regularization / smallest
+  model, the rule of deltacl 0.1);
+* ``least_regularized``: the largest :func:`simplicity_key`.
+
+Remaining ties go to the simplest model, then to the earliest grid point. CV scores often
+saturate at 1.0 on real data, so the tie rule decides many choices; the default was chosen by
+``python -m bench selection_study`` (README "Model selection that generalizes").
 
 Example:
-    >>> rows = [Row({"lam": 0.1}, (1.0, 1.0)), Row({"lam": 10.0}, (1.0, 1.0)), Row({"lam": 1.0}, (0.9, 1.0))]
+    >>> rows = [Row({"lam": 0.1}, (1.0, 1.0), sq_errors=(0.2, 0.2)), Row({"lam": 10.0}, (1.0, 1.0), sq_errors=(0.5, 0.5)),
+    ...         Row({"lam": 1.0}, (0.9, 1.0))]
     >>> round(rows[2].mean, 6), round(rows[2].std, 6), round(rows[2].score, 6)
     (0.95, 0.05, 0.85)
-    >>> rows[choose("rlsc", rows)].params  # tie at 1.0: the strongest regularization wins
+    >>> rows[choose("rlsc", rows, tie_break="simplicity")].params  # tie at 1.0: the strongest regularization
     {'lam': 10.0}
+    >>> rows[choose("rlsc", rows, tie_break="squared_error")].params  # tie at 1.0: the smaller validation error
+    {'lam': 0.1}
 """
 
 from __future__ import annotations
@@ -29,6 +43,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from deltacl.errors import UnsupportedSetting
 from deltacl.learners.base import Learner
 from deltacl.metrics import balanced_accuracy
 from deltacl.selection.folds import Fold
@@ -36,6 +51,7 @@ from deltacl.selection.grids import grid_points
 
 PENALTY = 2.0
 TIE_TOL = 1e-12
+TIE_BREAKS = ("squared_error", "margin", "simplicity", "least_regularized")
 
 
 # -- the tie-break rule -----------------------------------------------------------------
@@ -127,12 +143,28 @@ def learner_class(learner_name: str) -> type | None:
 # -- scoring ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Row:
-    """One grid point: its ``params`` and the ``fold_scores`` (balanced accuracy per fold)."""
+    """One grid point: its ``params`` and the ``fold_scores`` (balanced accuracy per fold).
+
+    ``sq_errors`` / ``margins``: per fold, the mean validation squared error of the class scores
+    against one-hot targets and the mean margin (the tie rules' values; empty when not
+    computed). ``note``: why the point was not scored (its fold scores are then NaN).
+    """
 
     params: dict[str, Any]
     fold_scores: tuple[float, ...]
     penalty: float = PENALTY
     ddof: int = 0
+    sq_errors: tuple[float, ...] = ()
+    margins: tuple[float, ...] = ()
+    note: str = ""
+
+    @property
+    def sq_error(self) -> float:
+        return float(np.mean(self.sq_errors)) if self.sq_errors else float("nan")
+
+    @property
+    def margin(self) -> float:
+        return float(np.mean(self.margins)) if self.margins else float("nan")
 
     @property
     def mean(self) -> float:
@@ -148,16 +180,53 @@ class Row:
         return self.mean - self.penalty * self.std
 
 
-def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner_cls: type | None = None) -> int:
-    """Index of the chosen row: best score, ties within ``tol`` to the simplest, then the first."""
+def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner_cls: type | None = None, tie_break: str = "simplicity") -> int:
+    """Index of the chosen row: best score; ties within ``tol`` by ``tie_break`` (module
+    docstring), then to the simplest, then the first. NaN rows (unscored points) never win."""
+    if tie_break not in TIE_BREAKS:
+        raise ValueError(f"choose: tie_break must be one of {TIE_BREAKS}, got {tie_break!r}")
     if not rows:
         raise ValueError("choose: no grid points")
     scores = np.array([r.score for r in rows])
     if np.isnan(scores).all():
-        raise ValueError("choose: every grid point scored NaN")
+        raise ValueError("choose: every grid point scored NaN" + (f" ({rows[0].note})" if rows[0].note else ""))
     best = np.nanmax(scores)
     tied = [i for i, s in enumerate(scores) if s >= best - tol]
-    return min(tied, key=lambda i: (simplicity_key(learner_name, rows[i].params, learner_cls), i))
+
+    def simple(i: int) -> tuple:
+        return simplicity_key(learner_name, rows[i].params, learner_cls)
+
+    def secondary(i: int) -> tuple:
+        if tie_break == "squared_error":
+            value = rows[i].sq_error
+            return (value if np.isfinite(value) else np.inf,)
+        if tie_break == "margin":
+            value = rows[i].margin
+            return (-value if np.isfinite(value) else np.inf,)
+        if tie_break == "least_regularized":
+            return tuple(-float(v) for v in _flat(simple(i)))
+        return ()
+
+    return min(tied, key=lambda i: (secondary(i), simple(i), i))
+
+
+def _flat(key: tuple) -> list[float]:
+    out: list[float] = []
+    for v in key:
+        out.extend(_flat(v) if isinstance(v, tuple) else [float(v)])
+    return out
+
+
+def score_statistics(scores: torch.Tensor, target: torch.Tensor, classes: torch.Tensor) -> tuple[float, float]:
+    """``(squared error, margin)`` of class ``scores: (n, c)`` (columns in ``classes`` order)
+    against labels ``target: (n,)``: means over the windows of ``||s - onehot||^2`` and of
+    ``s_true - max_other``. A label absent from ``classes`` counts as a zero true score."""
+    scores = scores.to(torch.float64)
+    onehot = (target[:, None] == classes[None, :]).to(torch.float64)
+    sq_error = float(((scores - onehot) ** 2).sum(1).mean())
+    true = (scores * onehot).sum(1)
+    other = scores.masked_fill(onehot.bool(), float("-inf")).max(1).values if scores.shape[1] > 1 else torch.zeros_like(true)
+    return sq_error, float((true - other).mean())
 
 
 # -- the result -------------------------------------------------------------------------
@@ -202,10 +271,21 @@ class SearchResult:
         """Flat dicts for CSV: learner, method, the grid values, mean, std, score, chosen, fold_<k>."""
         out = []
         for i, r in enumerate(self.rows):
-            row: dict[str, Any] = {"learner": self.learner, "method": self.method, **r.params, "mean": r.mean, "std": r.std, "score": r.score, "chosen": i == self.chosen_index}
+            row: dict[str, Any] = {
+                "learner": self.learner, "method": self.method, **r.params, "mean": r.mean, "std": r.std, "score": r.score,
+                "sq_error": r.sq_error, "margin": r.margin, "chosen": i == self.chosen_index, "note": r.note,
+            }
             row.update({f"fold_{k}": v for k, v in enumerate(r.fold_scores)})
             out.append(row)
         return out
+
+    @property
+    def n_tied(self) -> int:
+        """Grid points whose score ties the chosen one's (within the search's ``tie_tol``)."""
+        if self.best is None:
+            return 0
+        tol = float(self.extra.get("tie_tol", TIE_TOL))
+        return int(sum(1 for r in self.rows if r.score >= self.best.score - tol))
 
     def to_csv(self, path: str | os.PathLike) -> None:
         rows = self.to_rows()
@@ -252,9 +332,18 @@ class SearchResult:
 # -- the generic search -----------------------------------------------------------------
 def fold_accuracy(learner: Learner, x: torch.Tensor, y: torch.Tensor, fold: Fold) -> float:
     """Fit ``learner`` on the fold's training windows; balanced accuracy on its validation windows."""
+    return fold_evaluation(learner, x, y, fold)[0]
+
+
+def fold_evaluation(learner: Learner, x: torch.Tensor, y: torch.Tensor, fold: Fold) -> tuple[float, float, float]:
+    """``(balanced accuracy, squared error, margin)`` of ``learner`` fitted on the fold's
+    training windows, on its validation windows (see :func:`score_statistics`)."""
     train, val = fold
     learner.fit(x[train], y[train])
-    return balanced_accuracy(learner.predict(x[val]), y[val], num_classes=int(y.max()) + 1)
+    scores = learner.scores(x[val])
+    preds = learner.classes[scores.argmax(dim=1)]
+    sq_error, margin = score_statistics(scores, y[val], learner.classes)
+    return balanced_accuracy(preds, y[val], num_classes=int(y.max()) + 1), sq_error, margin
 
 
 def grid_search(
@@ -269,8 +358,13 @@ def grid_search(
     ddof: int = 0,
     tol: float = TIE_TOL,
     learner_name: str | None = None,
+    tie_break: str = "simplicity",
 ) -> SearchResult:
     """Score every grid point by a fit per fold (any learner).
+
+    A point the data cannot support (the learner raises
+    :class:`~deltacl.errors.UnsupportedSetting`, e.g. kNN's ``k`` above a fold's training
+    windows) is kept with NaN scores and a ``note``; it never wins.
 
     Args:
         learner_cls: a :class:`Learner` class, built as ``learner_cls(**base_params, **point)``.
@@ -294,9 +388,15 @@ def grid_search(
     start = time.perf_counter()
     rows = []
     for point in grid_points(grid):
-        scores = tuple(fold_accuracy(learner_cls(**{**base_params, **point}), x, y, fold) for fold in folds)
-        rows.append(Row(point, scores, penalty, ddof))
-    index = choose(name, rows, tol, learner_cls)
+        try:
+            results = [fold_evaluation(learner_cls(**{**base_params, **point}), x, y, fold) for fold in folds]
+        except UnsupportedSetting as exc:
+            nan = tuple(float("nan") for _ in folds)
+            rows.append(Row(point, nan, penalty, ddof, note=f"skipped: {exc}"))
+            continue
+        acc, sq, margin = (tuple(float(r[i]) for r in results) for i in range(3))
+        rows.append(Row(point, acc, penalty, ddof, sq, margin))
+    index = choose(name, rows, tol, learner_cls, tie_break)
     return SearchResult(name, dict(base_params), {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "generic", len(folds))
 
 
@@ -305,4 +405,4 @@ def no_search(learner_name: str, base_params: Mapping[str, Any], n_folds: int = 
     return SearchResult(learner_name, dict(base_params), {}, [], None, 0.0, "none", n_folds)
 
 
-__all__ = ["PENALTY", "TIE_TOL", "SIMPLICITY_RULES", "Row", "SearchResult", "choose", "fold_accuracy", "grid_search", "learner_class", "no_search", "simplicity_key"]
+__all__ = ["PENALTY", "TIE_BREAKS", "TIE_TOL", "fold_evaluation", "score_statistics", "SIMPLICITY_RULES", "Row", "SearchResult", "choose", "fold_accuracy", "grid_search", "learner_class", "no_search", "simplicity_key"]

@@ -65,25 +65,25 @@ def test_fast_is_smaller():
 
 def test_select_uses_the_fast_path_and_returns_buildable_params():
     x, y, reps = toy(windows=20)
-    sel = ModelSelection(name="t", folds=5, gap=3, grids={"rf_rlsc": {"n_features": [32], "lam": {"logspace": [-3, 1, 3]}, "gamma": {"geomspace": [0.1, 10, 3]}}, "rlsc": {"lam": [0.1, 1.0]}, "lda": {}})
+    sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, grids={"rf_rlsc": {"n_features": [32], "lam": {"logspace": [-3, 1, 3]}, "gamma": {"geomspace": [0.1, 10, 3]}}, "rlsc": {"lam": [0.1, 1.0]}, "lda": {}})
     base = {"_target_": "deltacl.learners.RFRLSC", "lam": 0.01, "gamma": 0.5, "n_features": 500, "seed": 7, "forgetting": 1.0}
     res = sel.select("rf_rlsc", base, x, y, reps)
     assert res.method == "fast" and len(res.rows) == 9 and res.extra["selection"] == "t"
     model = RFRLSC(**res.params)
     assert model.seed == 7 and model.n_random == 32 and "_target_" not in res.params
-    generic = ModelSelection(name="t", folds=5, gap=3, fast_path=False, grids=sel.grids).select("rf_rlsc", base, x, y, reps)
+    generic = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, fast_path=False, grids=sel.grids).select("rf_rlsc", base, x, y, reps)
     assert generic.method == "generic" and generic.chosen == res.chosen
     assert sel.select("rlsc", {"lam": 1.0}, x, y, reps).method == "fast"
     # no grid: the base parameters, unsearched
     none = sel.select("lda", {"shrinkage": 0.0}, x, y, reps)
     assert none.method == "none" and none.params == {"shrinkage": 0.0} and none.rows == []
     # a learner missing from the config: its class's own grid
-    assert ModelSelection(folds=5).grid_for("rlsc") == {"lam": RLSC.hyperparameter_grid()["lam"]}
+    assert ModelSelection(n_folds=5).grid_for("rlsc") == {"lam": RLSC.hyperparameter_grid()["lam"]}
 
 
 def test_generic_learners_and_clear_errors():
     x, y, reps = toy(windows=20)
-    sel = ModelSelection(name="t", folds=5, gap=3, grids={"knn": {"k": [1, 3]}, "rlsc": {"nope": [1]}, "ghost": {"a": [1, 2]}})
+    sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, grids={"knn": {"k": [1, 3]}, "rlsc": {"nope": [1]}, "ghost": {"a": [1, 2]}})
     if "knn" in registry():
         res = sel.select("knn", {}, x, y, reps)
         assert res.method == "generic" and len(res.rows) == 2
@@ -95,13 +95,17 @@ def test_generic_learners_and_clear_errors():
         sel.select("knn", {}, x, y[:-1], reps)
     with pytest.raises(ConfigError, match="selection.grids.rlsc.lam"):
         ModelSelection(grids={"rlsc": {"lam": {"logspace": [1, 2]}}})
-    with pytest.raises(ConfigError, match="selection.folds"):
-        ModelSelection(folds=1)
+    with pytest.raises(ConfigError, match=r"selection\.n_folds"):
+        ModelSelection(n_folds=1)
+    with pytest.raises(ConfigError, match=r"selection\.folds: .*the fold count is selection\.n_folds"):
+        ModelSelection(folds=5)  # the 0.1 meaning of `folds`
+    with pytest.raises(ConfigError, match=r"selection\.tie_break"):
+        ModelSelection(tie_break="coin")
 
 
 def test_m_study_from_the_config():
     x, y, reps = toy(n_classes=3, windows=20, d=4)
-    sel = ModelSelection(name="t", folds=5, gap=3, m_study={"n_features": [8, 64]})
+    sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, m_study={"n_features": [8, 64]})
     study = sel.m_study({"lam": 0.1, "gamma": 1.0, "seed": 0}, x, y, reps)
     assert [r.params["n_features"] for r in study.curve.rows] == [8, 64] and 0 <= study.kernel.mean <= 1
     with pytest.raises(ConfigError, match="m_study"):

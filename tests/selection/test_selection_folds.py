@@ -110,3 +110,54 @@ def test_split_segment_and_bad_inputs_are_refused():
 
 def test_overlap_gap_is_window_over_hop_minus_one():
     assert overlap_gap(200, 50) == 3 and overlap_gap(400, 100) == 3 and overlap_gap(100, 100) == 0 and overlap_gap(200, 75) == 2
+
+
+# -- segment-out folds -------------------------------------------------------------------
+@settings(max_examples=40, deadline=None)
+@given(n_classes=st.integers(2, 7), n_reps=st.integers(2, 4), n_folds=st.integers(2, 10), windows=st.lists(st.integers(1, 12), min_size=1, max_size=5))
+def test_segment_out_folds_hold_whole_segments_and_keep_every_class(n_classes: int, n_reps: int, n_folds: int, windows: list[int]) -> None:
+    from deltacl.selection.folds import segment_out_folds
+
+    labels, reps = calibration_layout(n_classes, n_reps, windows)
+    n_segments = n_classes * n_reps
+    if n_folds > n_segments:
+        with pytest.raises(ValueError, match="segments cannot fill"):
+            segment_out_folds(labels, reps, n_folds)
+        return
+    folds = segment_out_folds(labels, reps, n_folds)
+    seg_id, _ = positions(labels, reps)
+    assert sorted(torch.cat([v for _, v in folds]).tolist()) == list(range(labels.numel()))  # a partition
+    for train, val in folds:
+        assert val.numel() and not set(train.tolist()) & set(val.tolist())
+        assert sorted(train.tolist() + val.tolist()) == list(range(labels.numel()))  # nothing left out: no gap needed
+        assert set(labels[train].tolist()) == set(range(n_classes))  # every class trains in every fold
+        # a segment is validated whole or not at all
+        assert not set(seg_id[train].tolist()) & set(seg_id[val].tolist())
+
+
+def test_segment_out_folds_refuse_a_class_with_one_repetition() -> None:
+    from deltacl.selection.folds import segment_out_folds
+
+    labels, reps = calibration_layout(3, 2, 5)
+    keep = ~((labels == 2) & (reps == 1))
+    with pytest.raises(ValueError, match="class 2 has a single repetition"):
+        segment_out_folds(labels[keep], reps[keep], 2)
+
+
+def test_make_folds_adapts_to_short_data_and_says_so() -> None:
+    from deltacl.errors import DeltaclError
+    from deltacl.selection.folds import make_folds
+
+    # 200 Hz-like calibration: 7 classes x 2 repetitions of 4 windows
+    labels, reps = calibration_layout(7, 2, 4)
+    plan = make_folds("blocks", labels, reps, n_folds=5, gap=3)
+    assert (plan.n_folds, plan.gap) == (4, 1) and "5 -> 4 folds" in plan.note and "gap 3 -> 1" in plan.note
+    check_rule(labels, reps, plan.n_folds, plan.gap)
+    plan = make_folds("segments", labels, reps, n_folds=20)
+    assert plan.n_folds == 14 and "only 14 segments" in plan.note and len(plan.folds) == 14
+    assert make_folds("segments", labels, reps, n_folds=5).note == ""
+    one = calibration_layout(2, 2, 1)
+    with pytest.raises(DeltaclError, match="block folds need 2"):
+        make_folds("blocks", *one, n_folds=5)
+    with pytest.raises(Exception, match="selection.folds"):
+        make_folds("random", labels, reps, 5)

@@ -86,7 +86,7 @@ def test_result_table_heatmap_and_curve(tmp_path):
     assert sum(r["chosen"] for r in rows) == 1 and res.params == {"n_features": 500, "lam": 10.0, "gamma": 0.1}
     res.to_csv(tmp_path / "grid.csv")
     lines = (tmp_path / "grid.csv").read_text().splitlines()
-    assert len(lines) == 7 and lines[0].startswith("learner,method,n_features,lam,gamma,mean,std,score,chosen,fold_0")
+    assert len(lines) == 7 and lines[0].startswith("learner,method,n_features,lam,gamma,mean,std,score,sq_error,margin,chosen,note,fold_0")
     with pytest.raises(ValueError, match="other varying"):
         res.curve("lam")
     one = table("rlsc", {"lam": [0.1, 1.0]}, {(0.1,): (0.5,), (1.0,): (0.7,)})
@@ -129,3 +129,50 @@ def test_grid_generators():
     for bad in ({"x": {"logspace": [1, 2]}}, {"x": {"nope": [1]}}, {"x": []}, {"x": {"intspace": [1, 3, 10]}}, {"x": {"range": [0.5, 2]}}):
         with pytest.raises(ConfigError):
             expand_grid(bad)
+
+
+def test_tie_rules_order_tied_points_and_never_pick_an_unscored_one() -> None:
+    rows = [
+        Row({"lam": 0.01}, (1.0, 1.0), sq_errors=(0.30, 0.30), margins=(0.9, 0.9)),
+        Row({"lam": 1.0}, (1.0, 1.0), sq_errors=(0.10, 0.10), margins=(0.5, 0.5)),
+        Row({"lam": 100.0}, (1.0, 1.0), sq_errors=(0.60, 0.60), margins=(0.1, 0.1)),
+        Row({"lam": 10.0}, (float("nan"), float("nan")), note="skipped"),
+        Row({"lam": 0.1}, (0.9, 1.0), sq_errors=(0.0, 0.0), margins=(5.0, 5.0)),  # not tied: lower score
+    ]
+    assert rows[choose("rlsc", rows, tie_break="squared_error")].params == {"lam": 1.0}
+    assert rows[choose("rlsc", rows, tie_break="margin")].params == {"lam": 0.01}
+    assert rows[choose("rlsc", rows, tie_break="simplicity")].params == {"lam": 100.0}
+    assert rows[choose("rlsc", rows, tie_break="least_regularized")].params == {"lam": 0.01}
+    with pytest.raises(ValueError, match="tie_break"):
+        choose("rlsc", rows, tie_break="coin")
+
+
+def test_fast_path_statistics_equal_the_generic_fits() -> None:
+    """Squared error and margin of the eigendecomposition path == a fit per fold."""
+    from deltacl.learners import RFRLSC, RLSC
+    from deltacl.selection.rlsc_fast import rlsc_grid_search
+
+    y = torch.arange(3).repeat_interleave(16)
+    reps = torch.arange(2).repeat_interleave(8).repeat(3)
+    x = torch.rand(48, 4, generator=torch.Generator().manual_seed(1), dtype=torch.float64) + 0.3 * y[:, None]
+    folds = segment_block_folds(y, reps, 4, gap=1)
+    for cls, name, grid in ((RLSC, "rlsc", {"lam": [0.01, 1.0]}), (RFRLSC, "rf_rlsc", {"lam": [0.01, 1.0], "gamma": [0.5], "n_features": [20]})):
+        fast = rlsc_grid_search(name, {}, grid, x, y, folds, tie_break="squared_error")
+        slow = grid_search(cls, {}, grid, x, y, folds, tie_break="squared_error")
+        for a, b in zip(fast.rows, slow.rows):
+            assert np.allclose(a.fold_scores, b.fold_scores) and np.allclose(a.sq_errors, b.sq_errors, atol=1e-9)
+            assert np.allclose(a.margins, b.margins, atol=1e-9)
+        assert fast.chosen == slow.chosen
+
+
+def test_knn_grid_point_the_fold_cannot_support_is_skipped_with_a_note() -> None:
+    from deltacl.baselines.knn import KNN
+
+    y = torch.arange(2).repeat_interleave(8)
+    reps = torch.arange(2).repeat_interleave(4).repeat(2)
+    x = torch.rand(16, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
+    folds = segment_block_folds(y, reps, 2, gap=0)  # 8 training windows per fold
+    res = grid_search(KNN, {}, {"k": [1, 3, 9]}, x, y, folds, tie_break="squared_error")
+    assert [r.note.startswith("skipped: KNN: k=9") for r in res.rows] == [False, False, True]
+    assert np.isnan(res.rows[2].score) and res.chosen["k"] in (1, 3)
+    assert "skipped" in res.to_rows()[2]["note"]
