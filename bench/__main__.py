@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, str] = {
     "controller": "bench.controller",
     "selection": "bench.selection",
     "study": "bench.study",
+    "selection_study": "bench.selection_study",
 }
 
 

@@ -63,12 +63,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     learner_name = build("learner", cfg.learner).name  # constructing one validates its hyperparameters
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
-        chain.filter_for(float(fs), float(powerline))  # raises on impossible band edges
-        chain.window_samples(float(fs))
+        chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
     dataset = build("dataset", cfg.dataset)
     if fs is None or powerline is None:  # read from the data (the folder format): check before any filtering
-        chain.filter_for(float(dataset.fs), float(dataset.powerline))
-        chain.window_samples(float(dataset.fs))
+        chain.check(float(dataset.fs), dataset.powerline)
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     logger = TensorBoardLogger(run_dir, enabled=bool(cfg.logger.enabled))
     try:

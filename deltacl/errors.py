@@ -38,10 +38,10 @@ class ConfigError(DeltaclError, ValueError):
     """A configuration value is impossible; raised before any work starts.
 
     Example:
-        >>> raise ConfigError("preprocessing.bandpass.high", "< fs/2 = 500.0 Hz", 500.0)
+        >>> raise ConfigError("preprocessing.chain.band_high", "< fs/2 = 500.0 Hz", 500.0)
         Traceback (most recent call last):
         ...
-        deltacl.errors.ConfigError: preprocessing.bandpass.high: expected < fs/2 = 500.0 Hz, got 500.0
+        deltacl.errors.ConfigError: preprocessing.chain.band_high: expected < fs/2 = 500.0 Hz, got 500.0
     """
 
     def __init__(self, key: str, expected: str, got: object | None = None):

@@ -8,3 +8,4 @@ fs: 2000.0
 powerline: 50.0
 subjects: null        # e.g. [P01, P07]; null = all
 days: null            # e.g. [0, 1, 2]; null = all
+class_names: [rest, hand_closing, hand_opening, wrist_pronation, wrist_supination, wrist_flexion, wrist_extension]   # label values 0..6

@@ -18,7 +18,8 @@ name            required  content
                           be ``0..R-1`` without gaps and each (class, repetition) one
                           contiguous block; on unlabeled samples any value >= -1 is accepted
 ``fs``          yes       sampling rate in Hz (> 0)
-``powerline``   yes       mains frequency in Hz (50 or 60), below fs / 2
+``powerline``   no        mains frequency in Hz (50 or 60), below fs / 2; without it the notch
+                          must be off (``preprocessing.chain.notch_quality=null``)
 ``class_names`` no        ``c`` strings, one per class; default ``c0, c1, ...``
 ``date``        no        ISO date or date-time string, e.g. ``"2024-03-01"``
 ``run_starts``  no        integer first sample of each continuous acquisition, starting with 0
@@ -70,8 +71,8 @@ from deltacl.data.recording import UNLABELED, Recording, choose_subjects
 from deltacl.errors import DataFormatError
 
 SUFFIXES = (".h5", ".hdf5", ".npz")
-REQUIRED = ("emg", "labels", "repetitions", "fs", "powerline")
-OPTIONAL = ("class_names", "date", "run_starts")
+REQUIRED = ("emg", "labels", "repetitions", "fs")
+OPTIONAL = ("powerline", "class_names", "date", "run_starts")
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ class DayFile:
     labels: np.ndarray = field(repr=False)
     repetitions: np.ndarray = field(repr=False)
     fs: float
-    powerline: float
+    powerline: float | None
     class_names: tuple[str, ...]
     date: str | None
     run_starts: tuple[int, ...]
@@ -255,7 +256,7 @@ def read_day_file(path: str | os.PathLike) -> DayFile:
     _check_label_values(path, labels, repetitions)
     repetitions = np.where(labels == UNLABELED, np.maximum(repetitions, 0), repetitions)
     fs = _number(path, "fs", fields["fs"])
-    powerline = _number(path, "powerline", fields["powerline"])
+    powerline = _number(path, "powerline", fields["powerline"]) if "powerline" in fields else None
     n_classes = int(labels.max()) + 1
     if "class_names" in fields:
         names = _strings(path, "class_names", fields["class_names"])
@@ -417,7 +418,7 @@ class FolderDataset:
         return self._fs if self._fs is not None else self._first_day().fs
 
     @property
-    def powerline(self) -> float:
+    def powerline(self) -> float | None:
         return self._powerline if self._powerline is not None else self._first_day().powerline
 
     @property

@@ -48,7 +48,8 @@ class Recording:
         repetitions: ``(n,)`` int64 repetition index of the sample's gesture, 0-based
             (the k-th hold of that class on that day).
         fs: sampling rate in Hz.
-        powerline: mains frequency in Hz (50 in Europe, 60 in the USA).
+        powerline: mains frequency in Hz (50 in Europe, 60 in the USA); ``None`` when unknown
+            (then the signal chain refuses a notch: ``notch_quality=null``).
         class_names: name of each class index.
         source: where the data came from (a file path), used in error messages.
         date: optional ISO date of the recording.
@@ -71,7 +72,7 @@ class Recording:
     labels: torch.Tensor
     repetitions: torch.Tensor
     fs: float
-    powerline: float
+    powerline: float | None
     class_names: tuple[str, ...]
     source: str = "<memory>"
     date: str | None = None
@@ -122,7 +123,7 @@ class Recording:
             raise DataFormatError(src, "repetitions", "repetition indices >= 0", int(self.repetitions.min()))
         if not (self.fs > 0):
             raise DataFormatError(src, "fs", "a sampling rate > 0 Hz", self.fs)
-        if not (0 < self.powerline < self.fs / 2):
+        if self.powerline is not None and not (0 < self.powerline < self.fs / 2):
             raise DataFormatError(src, "powerline", f"a mains frequency in (0, fs/2 = {self.fs / 2})", self.powerline)
         starts = tuple(int(s) for s in self.run_starts)
         if not starts or starts[0] != 0 or any(b <= a for a, b in zip(starts, starts[1:])) or starts[-1] >= n:

@@ -200,7 +200,7 @@ class SyntheticConfig:
         for name in ("grid", "noise_uv", "powerline_uv", "drift_uv"):
             value = getattr(self, name)
             if not isinstance(value, (tuple, list)) or len(value) != 2:
-                raise ConfigError(f"synthetic.{name}", "a pair of numbers", value)
+                raise ConfigError(f"dataset.{name}", "a pair of numbers", value)
             cast = int if name == "grid" else float
             object.__setattr__(self, name, tuple(cast(v) for v in value))
         for name in ("n_subjects", "n_days", "n_classes", "n_repetitions", "seed", "sources_per_muscle", "adc_bits"):
@@ -234,7 +234,7 @@ class SyntheticConfig:
             checks.append((name, 0 < lo <= hi, "(low, high) with 0 < low <= high"))
         for name, ok, expected in checks:
             if not ok:
-                raise ConfigError(f"synthetic.{name}", expected, getattr(self, name))
+                raise ConfigError(f"dataset.{name}", expected, getattr(self, name))
 
     @property
     def n_channels(self) -> int:
@@ -526,7 +526,7 @@ def _quantize(x: np.ndarray, cfg: SyntheticConfig, where: str) -> None:
     if lo <= -top or hi >= top - 1:
         peak = max(-lo, hi) * lsb
         raise ConfigError(
-            "synthetic.adc_range_uv",
+            "dataset.adc_range_uv",
             f"an ADC range above the signal's peak (|x| reached {peak:.0f} uV in {where}; the generator never clips)",
             cfg.adc_range_uv,
         )
@@ -557,9 +557,9 @@ def generate_day(cfg: SyntheticConfig, subject: int, day: int) -> np.ndarray:
         ((7000, 65), 'float32', [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     """
     if not 1 <= subject <= cfg.n_subjects:
-        raise ConfigError("subject", f"a subject in [1, n_subjects = {cfg.n_subjects}]", subject)
+        raise ValueError(f"generate_day: subject must be in [1, n_subjects = {cfg.n_subjects}], got {subject}")
     if not 0 <= day < cfg.n_days:
-        raise ConfigError("day", f"a day in [0, n_days = {cfg.n_days})", day)
+        raise ValueError(f"generate_day: day must be in [0, n_days = {cfg.n_days}), got {day}")
     subj = _subject_model(cfg, subject)
     shift = _day_shift(cfg, subject, day, len(subj.fl))
     k = cfg.sources_per_muscle
@@ -710,7 +710,7 @@ class SyntheticDelta:
         known = {f.name for f in dataclasses.fields(SyntheticConfig)}
         unknown = sorted(set(fields) - known)
         if unknown:
-            raise ConfigError(f"synthetic.{unknown[0]}", f"one of the SyntheticConfig fields {sorted(known)}", unknown[0])
+            raise ConfigError(f"dataset.{unknown[0]}", f"one of the SyntheticConfig fields {sorted(known)}", unknown[0])
         self.config = SyntheticConfig(**fields)
         base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.root = base / f"synthetic-{self.config.digest()}"

@@ -135,7 +135,11 @@ def run_study(
         meta = {
             "n_classes": n_classes,
             "norm_source": config.norm_source,
-            "row": {"subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed},
+            "row": {
+                "subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed,
+                # the RMS window and hop actually used (rounded to whole samples at this fs when configured)
+                **dict(zip(("window_ms", "hop_ms"), chain.effective_ms(signal_meta["fs"]))),
+            },
         }
         for group, setting in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}")

@@ -19,7 +19,8 @@ Example:
     False
     >>> row = {"subject": "P01", "order": "0-1", "setting": "incremental", "learner": "rlsc", "update_rule": "exact",
     ...        "step": 1, "trained_day": 1, "day": 0, "day_position": 0, "test_repetition": 2, "accuracy": 0.9,
-    ...        "n_windows": 37, "n_classes": 7, "norm_source": "calibration", "filter_mode": "zero_phase", "seed": 0,
+    ...        "n_windows": 37, "n_classes": 7, "norm_source": "calibration", "filter_mode": "zero_phase", "window_ms": 200.0,
+    ...        "hop_ms": 50.0, "seed": 0,
     ...        "hyperparameters": "{}"}
     >>> store.write(key, [row])
     >>> store.done(key), len(store.rows())
@@ -66,6 +67,8 @@ COLUMNS = (
     "n_classes",
     "norm_source",
     "filter_mode",
+    "window_ms",
+    "hop_ms",
     "seed",
     "hyperparameters",
 )

@@ -65,15 +65,38 @@ class WindowFeatures:
         return int(self.labels.shape[0])
 
 
+#: the config node of the chain (``conf/preprocessing/*.yaml``): every error names its keys
+KEY = "preprocessing.chain"
+#: ``band_high: auto``: ``min(AUTO_HIGH_HZ, AUTO_HIGH_NYQUIST * fs)``
+AUTO_HIGH_HZ, AUTO_HIGH_NYQUIST = 500.0, 0.45
+
+
 class SignalChain:
     """Notch + band-pass + RMS windows, configured in physical units.
 
     Args:
         mode: ``"zero_phase"`` (forward-backward, offline) or ``"causal"`` (device).
-        notch_quality: Q of the powerline notch; ``None`` disables the notch.
-        band_low, band_high, band_order: Butterworth band-pass edges (Hz) and order.
+        notch_quality: Q of the powerline notch; ``None`` disables the notch (and then the
+            recordings need not declare a mains frequency).
+        band_low, band_high, band_order: Butterworth edges (Hz) and order. ``band_high``:
+            a number, ``"auto"`` (``min(500, 0.45 fs)``: 500 Hz at 2 kHz, 450 Hz at 1 kHz,
+            90 Hz at 200 Hz; resolved per recording) or ``None`` (high-pass only).
         window_ms, hop_ms: RMS window length and increment in milliseconds.
+        round_to_samples: round ``window_ms``/``hop_ms`` to whole samples at the recording's
+            rate (e.g. 200 ms at 512 Hz = 102.4 -> 102 samples = 199.2 ms); the values used
+            are in every result row (:meth:`effective_ms`). ``False``: refuse such a rate.
         block: block length of the filter recursion (speed only; results do not depend on it).
+
+    Example:
+        >>> chain = SignalChain(band_high="auto")
+        >>> chain.band_edges(2000.0), chain.band_edges(200.0)
+        ((20.0, 500.0), (20.0, 90.0))
+        >>> chain.window_samples(512.0), chain.effective_ms(512.0)
+        ((102, 26), (199.21875, 50.78125))
+        >>> SignalChain(round_to_samples=False).window_samples(512.0)
+        Traceback (most recent call last):
+        ...
+        deltacl.errors.ConfigError: preprocessing.chain.window_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz (or preprocessing.chain.round_to_samples=true), got '200.0 ms = 102.4 samples'
     """
 
     def __init__(
@@ -81,21 +104,30 @@ class SignalChain:
         mode: str = "zero_phase",
         notch_quality: float | None = 30.0,
         band_low: float = 20.0,
-        band_high: float = 500.0,
+        band_high: float | str | None = "auto",
         band_order: int = 4,
         window_ms: float = 200.0,
         hop_ms: float = 50.0,
+        round_to_samples: bool = True,
         block: int = 32,
     ) -> None:
         if mode not in FILTER_MODES:
-            raise ConfigError("preprocessing.mode", f"one of {FILTER_MODES}", mode)
+            raise ConfigError(f"{KEY}.mode", f"one of {FILTER_MODES}", mode)
         self.mode = mode
-        self.notch_quality = notch_quality
-        self.band_low = float(band_low)
-        self.band_high = float(band_high)
+        self.notch_quality = None if notch_quality is None else _finite_positive("notch_quality", notch_quality, "a quality factor > 0, or null (no notch)")
+        self.band_low = _finite_positive("band_low", band_low, "a lower band edge > 0 Hz")
+        if band_high is None or band_high == "auto":
+            self.band_high: float | str | None = band_high
+        else:
+            self.band_high = _finite_positive("band_high", band_high, "an upper band edge > 0 Hz, 'auto' (min(500, 0.45 fs)) or null (high-pass only)")
+        if isinstance(band_order, bool) or not isinstance(band_order, (int, float)) or int(band_order) != band_order or band_order < 1:
+            raise ConfigError(f"{KEY}.band_order", "an integer filter order >= 1", band_order)
         self.band_order = int(band_order)
-        self.window_ms = float(window_ms)
-        self.hop_ms = float(hop_ms)
+        self.window_ms = _finite_positive("window_ms", window_ms, "a window length > 0 ms")
+        self.hop_ms = _finite_positive("hop_ms", hop_ms, "a window increment > 0 ms")
+        if not isinstance(round_to_samples, bool):
+            raise ConfigError(f"{KEY}.round_to_samples", "true or false", round_to_samples)
+        self.round_to_samples = round_to_samples
         self.block = int(block)
 
     def describe(self) -> dict[str, object]:
@@ -106,24 +138,53 @@ class SignalChain:
             "band_order": self.band_order,
             "window_ms": self.window_ms,
             "hop_ms": self.hop_ms,
+            "round_to_samples": self.round_to_samples,
         }
 
-    def sos(self, fs: float, powerline: float) -> "torch.Tensor":
-        """The ``(n_sections, 6)`` cascade for a sampling rate and mains frequency."""
-        return torch.from_numpy(_design(self.notch_quality, self.band_low, self.band_high, self.band_order, float(fs), float(powerline)))
+    def band_edges(self, fs: float) -> tuple[float, float | None]:
+        """``(low, high)`` in Hz at ``fs`` (``high`` resolved from ``"auto"``; ``None``: high-pass)."""
+        high = self.band_high
+        if high == "auto":
+            high = min(AUTO_HIGH_HZ, AUTO_HIGH_NYQUIST * float(fs))
+        return self.band_low, high
 
-    def filter_for(self, fs: float, powerline: float) -> SOSFilter:
-        return _cached_filter(self.notch_quality, self.band_low, self.band_high, self.band_order, float(fs), float(powerline), self.block)
+    def sos(self, fs: float, powerline: float | None) -> "torch.Tensor":
+        """The ``(n_sections, 6)`` cascade for a sampling rate and mains frequency (``None``: unknown)."""
+        return torch.from_numpy(_design(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline)))
+
+    def filter_for(self, fs: float, powerline: float | None) -> SOSFilter:
+        return _cached_filter(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
+
+    def check(self, fs: float, powerline: float | None) -> None:
+        """Raise the :class:`ConfigError` a recording at ``fs`` / ``powerline`` would meet, before any work."""
+        self.filter_for(fs, powerline)
+        self.window_samples(fs)
+
+    def _mains(self, powerline: float | None) -> float | None:
+        if self.notch_quality is not None and powerline is None:
+            raise ConfigError(
+                f"{KEY}.notch_quality",
+                "null (no notch) for recordings that declare no mains frequency ('powerline'), or a powerline value in the data",
+                self.notch_quality,
+            )
+        return None if powerline is None else float(powerline)
 
     def window_samples(self, fs: float) -> tuple[int, int]:
-        """``(window, hop)`` in samples; both must be whole numbers of samples at ``fs``."""
+        """``(window, hop)`` in samples at ``fs``: whole numbers, or rounded with ``round_to_samples``."""
         out = []
-        for key, ms in (("preprocessing.window_ms", self.window_ms), ("preprocessing.hop_ms", self.hop_ms)):
+        for name, ms in (("window_ms", self.window_ms), ("hop_ms", self.hop_ms)):
             samples = ms * fs / 1000.0
-            if abs(samples - round(samples)) > 1e-9 or round(samples) < 1:
-                raise ConfigError(key, f"a whole number (>= 1) of samples at fs = {fs} Hz", f"{ms} ms = {samples} samples")
-            out.append(int(round(samples)))
+            whole = int(round(samples))
+            if whole < 1 or (abs(samples - whole) > 1e-9 and not self.round_to_samples):
+                hint = "" if whole < 1 else f" (or {KEY}.round_to_samples=true)"
+                raise ConfigError(f"{KEY}.{name}", f"a whole number (>= 1) of samples at fs = {fs} Hz{hint}", f"{ms} ms = {samples:.6g} samples")
+            out.append(whole)
         return out[0], out[1]
+
+    def effective_ms(self, fs: float) -> tuple[float, float]:
+        """``(window_ms, hop_ms)`` actually used at ``fs`` (after rounding to whole samples)."""
+        window, hop = self.window_samples(fs)
+        return window * 1000.0 / float(fs), hop * 1000.0 / float(fs)
 
     def filtered(self, recording: Recording) -> torch.Tensor:
         """``(n, channels)`` float64 EMG filtered run by run."""
@@ -141,7 +202,7 @@ class SignalChain:
             if self.mode == "zero_phase":
                 if length <= filt.padlen:
                     raise ConfigError(
-                        "preprocessing.mode",
+                        f"{KEY}.mode",
                         f"runs longer than the zero-phase edge padding ({filt.padlen} samples) in {recording.source}",
                         f"a run of {length} samples",
                     )
@@ -161,7 +222,7 @@ class SignalChain:
         if short:
             s = short[0]
             raise ConfigError(
-                "preprocessing.window_ms",
+                f"{KEY}.window_ms",
                 f"a window no longer than every segment; {recording.source}: class {s.label} repetition {s.repetition} "
                 f"has {s.length} samples",
                 f"{self.window_ms} ms = {window} samples",
@@ -179,7 +240,13 @@ class SignalChain:
         )
 
 
-def _design(q: float | None, low: float, high: float, order: int, fs: float, powerline: float) -> np.ndarray:
+def _finite_positive(name: str, value: object, expected: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < float(value) < float("inf"):
+        raise ConfigError(f"{KEY}.{name}", f"{expected} (finite)", value)
+    return float(value)
+
+
+def _design(q: float | None, low: float, high: float | None, order: int, fs: float, powerline: float | None) -> np.ndarray:
     parts = [design_notch(powerline, q, fs)] if q is not None else []
     parts.append(design_bandpass(low, high, order, fs))
     return cascade(*parts)

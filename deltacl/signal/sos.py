@@ -23,7 +23,7 @@ import scipy.signal
 import torch
 from torch import nn
 
-from deltacl.errors import ConfigError
+
 
 
 def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -63,9 +63,9 @@ class SOSFilter(nn.Module):
         super().__init__()
         sos = np.atleast_2d(np.asarray(sos, dtype=np.float64))
         if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] == 0:
-            raise ConfigError("sos", "an (n_sections, 6) array", sos.shape)
+            raise ValueError(f"SOSFilter: sos must be an (n_sections, 6) array, got shape {sos.shape}")
         if block < 1:
-            raise ConfigError("block", "a block length >= 1 sample", block)
+            raise ValueError(f"SOSFilter: block must be a length >= 1 sample, got {block}")
         self.n_sections = int(sos.shape[0])
         self.state_size = 2 * self.n_sections
         self.block = int(block)

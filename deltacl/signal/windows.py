@@ -29,15 +29,15 @@ class RMSWindows(nn.Module):
     def __init__(self, window: int, hop: int) -> None:
         super().__init__()
         if int(window) != window or window < 1:
-            raise ConfigError("preprocessing.window", "a window of >= 1 sample", window)
+            raise ConfigError("preprocessing.chain.window_ms", "a window of >= 1 sample", window)
         if int(hop) != hop or hop < 1:
-            raise ConfigError("preprocessing.hop", "a hop of >= 1 sample", hop)
+            raise ConfigError("preprocessing.chain.hop_ms", "a hop of >= 1 sample", hop)
         self.window = int(window)
         self.hop = int(hop)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x: (n, channels)`` -> ``(n_windows, channels)``; ``n`` must be >= ``window``."""
         if x.shape[0] < self.window:
-            raise ConfigError("preprocessing.window", f"a window no longer than the signal piece ({x.shape[0]} samples)", self.window)
+            raise ConfigError("preprocessing.chain.window_ms", f"a window no longer than the signal piece ({x.shape[0]} samples)", self.window)
         frames = x.unfold(0, self.window, self.hop)  # (n_windows, channels, window)
         return frames.square().mean(dim=-1).sqrt()

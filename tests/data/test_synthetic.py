@@ -138,9 +138,9 @@ def test_config_validation() -> None:
         SyntheticConfig(fs=250.0)
     with pytest.raises(ConfigError, match="n_classes"):
         SyntheticConfig(n_classes=1)
-    with pytest.raises(ConfigError, match="day"):
+    with pytest.raises(ValueError, match="day"):
         generate_day(small(), 1, 4)  # days are 0..3
-    with pytest.raises(ConfigError, match="subject"):
+    with pytest.raises(ValueError, match="subject"):
         generate_day(small(), 2, 0)
     # YAML gives lists: they become tuples, so equal configs hash (and cache) equally.
     assert SyntheticConfig(grid=[8, 8]) == SyntheticConfig()

@@ -28,7 +28,7 @@ def test_rms_matches_a_direct_loop():
 
 
 def test_rms_window_longer_than_signal_is_a_config_error():
-    with pytest.raises(ConfigError, match="preprocessing.window"):
+    with pytest.raises(ConfigError, match="preprocessing.chain.window_ms"):
         RMSWindows(400, 100)(torch.zeros(300, 2))
 
 
@@ -73,14 +73,45 @@ def test_window_longer_than_a_repetition_is_refused():
         SignalChain(band_high=450.0).features(rec)
 
 
-def test_window_must_be_whole_samples():
-    with pytest.raises(ConfigError, match="hop_ms"):
-        SignalChain(hop_ms=50.3).window_samples(1000.0)
+def test_window_must_be_whole_samples_unless_rounding_is_on():
+    with pytest.raises(ConfigError, match=r"preprocessing\.chain\.hop_ms: .*round_to_samples=true"):
+        SignalChain(hop_ms=50.3, round_to_samples=False).window_samples(1000.0)
+    chain = SignalChain(hop_ms=50.3)  # the default rounds, and says what it used
+    assert chain.window_samples(1000.0) == (200, 50) and chain.effective_ms(1000.0) == (200.0, 50.0)
+    assert SignalChain().window_samples(512.0) == (102, 26)
+    with pytest.raises(ConfigError, match=r"preprocessing\.chain\.window_ms"):
+        SignalChain(window_ms=0.5).window_samples(200.0)  # rounds to 0 samples
 
 
 def test_unknown_mode_is_refused():
-    with pytest.raises(ConfigError, match="preprocessing.mode"):
+    with pytest.raises(ConfigError, match=r"preprocessing\.chain\.mode"):
         SignalChain(mode="acausal")
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"band_low": float("inf")}, "band_low"), ({"band_high": float("nan")}, "band_high"), ({"band_high": "high"}, "band_high"),
+        ({"notch_quality": 0.0}, "notch_quality"), ({"band_order": 2.5}, "band_order"), ({"window_ms": -1}, "window_ms"),
+        ({"round_to_samples": "yes"}, "round_to_samples"),
+    ],
+)
+def test_bad_chain_values_name_their_key(kwargs, key):
+    with pytest.raises(ConfigError, match=rf"preprocessing\.chain\.{key}"):
+        SignalChain(**kwargs)
+
+
+def test_auto_upper_edge_high_pass_only_and_no_notch_without_mains():
+    rec = make_recording(rep_samples=400, fs=1000.0)
+    auto = SignalChain()  # band_high auto = min(500, 0.45 fs) = 450 Hz at 1 kHz
+    assert auto.band_edges(1000.0) == (20.0, 450.0) and auto.band_edges(512.0) == (20.0, 230.4)
+    assert np.allclose(auto.sos(1000.0, 50.0).numpy(), SignalChain(band_high=450.0).sos(1000.0, 50.0).numpy())
+    high_pass = SignalChain(band_high=None, notch_quality=None)
+    expected = scipy.signal.butter(4, 20.0, btype="highpass", fs=1000.0, output="sos")
+    assert np.allclose(high_pass.sos(1000.0, None).numpy(), expected)
+    assert high_pass.features(rec).features.shape[1] == rec.n_channels
+    with pytest.raises(ConfigError, match=r"preprocessing\.chain\.notch_quality: expected null \(no notch\)"):
+        SignalChain().check(1000.0, None)  # a notch needs the mains frequency
 
 
 def test_minmax_maps_fit_data_to_unit_range_and_keeps_outliers():

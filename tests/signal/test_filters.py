@@ -103,13 +103,13 @@ def test_steady_state_start_removes_dc_transient():
 @pytest.mark.parametrize(
     "call, key",
     [
-        (lambda: design_bandpass(20, 500, 4, 1000.0), "preprocessing.bandpass.high"),
-        (lambda: design_bandpass(20, 600, 4, 1000.0), "preprocessing.bandpass.high"),
-        (lambda: design_bandpass(0, 400, 4, 1000.0), "preprocessing.bandpass.low"),
-        (lambda: design_bandpass(300, 200, 4, 1000.0), "preprocessing.bandpass.low"),
-        (lambda: design_bandpass(20, 400, 0, 1000.0), "preprocessing.bandpass.order"),
-        (lambda: design_notch(60, 30, 100.0), "preprocessing.notch.freq"),
-        (lambda: design_notch(50, 0, 1000.0), "preprocessing.notch.quality"),
+        (lambda: design_bandpass(20, 500, 4, 1000.0), "preprocessing.chain.band_high"),
+        (lambda: design_bandpass(20, 600, 4, 1000.0), "preprocessing.chain.band_high"),
+        (lambda: design_bandpass(0, 400, 4, 1000.0), "preprocessing.chain.band_low"),
+        (lambda: design_bandpass(300, 200, 4, 1000.0), "preprocessing.chain.band_low"),
+        (lambda: design_bandpass(20, 400, 0, 1000.0), "preprocessing.chain.band_order"),
+        (lambda: design_notch(60, 30, 100.0), "dataset.powerline"),
+        (lambda: design_notch(50, 0, 1000.0), "preprocessing.chain.notch_quality"),
     ],
 )
 def test_impossible_designs_raise_with_the_key(call, key):
