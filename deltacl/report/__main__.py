@@ -83,7 +83,7 @@ def prediction_times(summaries: list[dict]) -> dict[str, float]:
 
 
 def hyperparameter_table(runs: list[Path]) -> list[dict]:
-    """Chosen values, mean +- std over the first days of each (learner, subject)."""
+    """Chosen values, median and range over the first days of each (learner, subject)."""
     import json
 
     import numpy as np
@@ -94,8 +94,9 @@ def hyperparameter_table(runs: list[Path]) -> list[dict]:
             record = json.loads(path.read_text())
             for name, value in record["chosen"].items():
                 chosen.setdefault((record["learner"], record["subject"], name), []).append(float(value))
+    # median and range: grids of lambda, gamma and C are log-spaced, where a mean +- std says little
     return [
-        {"learner": l, "subject": s, "parameter": p, "mean": float(np.mean(v)), "std": float(np.std(v)), "n_first_days": len(v)}
+        {"learner": l, "subject": s, "parameter": p, "median": float(np.median(v)), "min": float(np.min(v)), "max": float(np.max(v)), "n_first_days": len(v)}
         for (l, s, p), v in sorted(chosen.items())
     ]
 
@@ -119,8 +120,8 @@ def write_tables(results, out: Path) -> list[Path]:
     hyper = hyperparameter_table(results.runs)
     if hyper:
         written.append(write_csv(out / "hyperparameters.csv", hyper))
-        lines = [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['mean']:.4g} +- {h['std']:.2g} | {h['n_first_days']} |" for h in hyper]
-        written.append(write_markdown(out / "hyperparameters.md", "| learner | subject | parameter | chosen (mean +- std over first days) | first days |", lines))
+        lines = [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['median']:.4g} | {h['min']:.4g} .. {h['max']:.4g} | {h['n_first_days']} |" for h in hyper]
+        written.append(write_markdown(out / "hyperparameters.md", "| learner | subject | parameter | chosen: median over first days | range | first days |", lines))
     stats = comparisons(results.rows)
     if stats:
         written.append(write_csv(out / "statistics.csv", stats, ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]))
@@ -133,12 +134,16 @@ def write_tables(results, out: Path) -> list[Path]:
 def per_day_table_rows(results) -> list[dict]:
     import numpy as np
 
+    """Accuracy per (learner, setting, day_position): over every real day at that position
+    (``day = "all"``) and for each real day. Both indices are 0-based, as in results.csv
+    (position 0 is the training day of each order)."""
     cells: dict[tuple, list[float]] = {}
     for r in results.per_day_rows():
-        cells.setdefault((r["learner"], r["setting"], r["day_position"]), []).append(r["accuracy"])
+        for day in ("all", int(r["day"])):
+            cells.setdefault((r["learner"], r["setting"], int(r["day_position"]), day), []).append(r["accuracy"])
     return [
-        {"learner": l, "setting": s, "day": p + 1, "mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)}
-        for (l, s, p), v in sorted(cells.items())
+        {"learner": l, "setting": s, "day_position": p, "day": d, "mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)}
+        for (l, s, p, d), v in sorted(cells.items(), key=lambda item: (*item[0][:3], -1 if item[0][3] == "all" else item[0][3]))
     ]
 
 

@@ -44,6 +44,25 @@ def test_report_writes_every_figure_and_table(two_runs, tmp_path):
     with open(tmp_path / "accuracy_per_day.csv") as f:
         table = list(csv.DictReader(f))
     assert {(r["learner"], r["setting"]) for r in table} == {(l, s) for l in ("rlsc", "rf_rlsc") for s in ("batch", "incremental", "joint")}
+    assert list(table[0])[:4] == ["learner", "setting", "day_position", "day"]
+    cell = [r for r in table if (r["learner"], r["setting"], r["day_position"]) == ("rlsc", "incremental", "2")]
+    # position 2 holds every real day once per pair of orders: the per-day rows split the "all" row
+    assert [r["day"] for r in cell] == ["all", "0", "1", "2"]
+    assert int(cell[0]["n"]) == sum(int(r["n"]) for r in cell[1:])
+    overall = float(cell[0]["mean"])
+    assert overall == pytest.approx(sum(float(r["mean"]) * int(r["n"]) for r in cell[1:]) / int(cell[0]["n"]))
+
+
+def test_hyperparameter_table_gives_median_and_range(tmp_path):
+    import json
+
+    from deltacl.report.__main__ import hyperparameter_table
+
+    (tmp_path / "selection").mkdir()
+    for day, lam in enumerate((1e-4, 1e-2, 1e3)):
+        (tmp_path / "selection" / f"P01__day{day}__rf_rlsc.json").write_text(json.dumps({"learner": "rf_rlsc", "subject": "P01", "chosen": {"lam": lam}}))
+    (row,) = hyperparameter_table([tmp_path])
+    assert (row["median"], row["min"], row["max"], row["n_first_days"]) == (1e-2, 1e-4, 1e3, 3)
 
 
 def test_report_cli_and_merging_the_same_run_twice(two_runs, tmp_path):
