@@ -9,7 +9,8 @@ import warnings
 import torch
 
 from deltacl.errors import DeltaclError
-from deltacl.export.build import controller_from_checkpoint, find_checkpoint, save_controller
+from deltacl.export.build import EXPORT_DTYPES, controller_from_checkpoint, find_checkpoint, manifest_path, save_controller
+from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,24 +20,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--setting", default="incremental", choices=["incremental", "batch"], help="which stream's final model")
     parser.add_argument("--subject", default=None, help="subject to export when the run holds several")
     parser.add_argument("--n-vote", type=int, default=5, help="majority vote over this many recent decisions")
-    parser.add_argument("--dtype", default="float32", choices=["float32", "float64"], help="dtype of the per-tick computation")
+    parser.add_argument("--dtype", default="float32", choices=list(EXPORT_DTYPES), help="dtype of the per-tick computation")
+    parser.add_argument("--fault-limit", type=float, default=DEFAULT_FAULT_LIMIT,
+                        help="|sample| above this (recording units, e.g. the ADC full scale) is a fault, held and counted (default %(default)g)")
+    parser.add_argument("--safe-gesture", default=str(DEFAULT_SAFE_GESTURE),
+                        help="label index or class name the hand falls back to while the window holds a fault (default %(default)s = rest)")
     args = parser.parse_args(argv)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated")  # TorchScript is the chosen target
             ckpt = find_checkpoint(args.source, args.setting, args.subject)
-            controller = controller_from_checkpoint(ckpt, n_vote=args.n_vote, dtype=getattr(torch, args.dtype))
+            controller = controller_from_checkpoint(
+                ckpt, n_vote=args.n_vote, dtype=getattr(torch, args.dtype), fault_limit=args.fault_limit, safe_gesture=args.safe_gesture
+            )
             out = save_controller(controller, args.out, ckpt)
         for w in caught:
             print(f"warning: {w.message}", file=sys.stderr)
     except DeltaclError as exc:
         print(f"deltacl.export: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. --out in an unwritable folder, a full disk
+        print(f"deltacl.export: error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     size = out.stat().st_size
-    print(f"controller written to {out} ({size / 1e6:.2f} MB) from {ckpt}")
+    print(f"controller written to {out} ({size / 1e6:.2f} MB) from {ckpt}; manifest {manifest_path(out)}")
     print(f"  fs {controller.fs} Hz, {controller.n_channels} channels, window {controller.window} / hop {controller.hop} samples, "
           f"vote over {controller.n_vote}, classes {controller.class_names}")
+    print(f"  faults: |sample| > {controller.fault_limit:g} or non-finite is held; safe gesture {controller.class_names[controller.safe_gesture]}")
     return 0
 
 

@@ -1,25 +1,65 @@
-"""Build, save and load the TorchScript controller from a run's checkpoint.
+"""Build, save, verify and load the TorchScript controller from a run's checkpoint.
 
 Example (from a run folder)::
 
     python -m deltacl.export outputs/2026-12-14/17-00-00 --out controller.pt
+
+``save_controller`` writes ``controller.pt`` and, beside it, ``controller.pt.manifest.json``
+(:func:`manifest`: the file's sha256 and size, the config hash, the deltacl and torch
+versions, fs, channels, classes, window / hop, dtype, fault settings). A TorchScript file is
+code (loading it may run the file's own ``__setstate__``), so :func:`load_controller` checks
+the manifest *before* ``torch.jit.load``, and loads exactly the bytes it hashed. The manifest
+detects a corrupted, truncated, swapped or edited controller; it is not a signature: whoever
+can replace both files can replace both, so a controller must come from a trusted source.
+
+Checkpoints are read with ``torch.load(weights_only=True)`` and checked field by field; a
+file that is not a deltacl checkpoint ends in one :class:`~deltacl.errors.DataFormatError`
+naming the file.
 """
 
 from __future__ import annotations
 
 import hashlib
+import io
 import json
+import math
+import os
 import warnings
 from pathlib import Path
+from typing import Any
 
 import torch
 
 import deltacl
 from deltacl.errors import ConfigError, DataFormatError
-from deltacl.export.controller import Controller
+from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE, Controller
 from deltacl.signal.chain import SignalChain
+from deltacl.tensorfile import load_tensors
 
 METADATA = "metadata.json"
+MANIFEST_SUFFIX = ".manifest.json"
+MANIFEST_FORMAT = "deltacl-controller-manifest/1"
+#: The tick dtypes the export accepts (the CLI's and the config's choices).
+EXPORT_DTYPES = ("float32", "float64")
+CHECKPOINT_KEYS = ("state", "chain", "fs", "powerline", "n_channels", "class_names", "norm_min", "norm_max")
+CHAIN_KEYS = ("filter_mode", "notch_quality", "band", "band_order", "window_ms", "hop_ms")
+WRITTEN_BY_A_RUN = "a deltacl checkpoint written by a run (python -m deltacl ...)"
+
+
+def check_export_settings(n_vote: Any, dtype: Any, fault_limit: Any = DEFAULT_FAULT_LIMIT, safe_gesture: Any = DEFAULT_SAFE_GESTURE, prefix: str = "export") -> None:
+    """Refuse impossible export settings with a :class:`ConfigError` (before any work).
+
+    ``dtype`` is a name from :data:`EXPORT_DTYPES`; ``safe_gesture`` a label index or a class
+    name (checked against the classes when the controller is built).
+    """
+    if isinstance(n_vote, bool) or not isinstance(n_vote, int) or n_vote < 1:
+        raise ConfigError(f"{prefix}.n_vote", "an integer >= 1 (decisions in the majority vote)", n_vote)
+    if dtype not in EXPORT_DTYPES:
+        raise ConfigError(f"{prefix}.dtype", f"one of {list(EXPORT_DTYPES)} (float16 overflows the squared filter output)", dtype)
+    if isinstance(fault_limit, bool) or not isinstance(fault_limit, (int, float)) or not math.isfinite(fault_limit) or fault_limit <= 0:
+        raise ConfigError(f"{prefix}.fault_limit", "a finite positive amplitude in the recording's unit (e.g. the ADC full scale)", fault_limit)
+    if isinstance(safe_gesture, bool) or not isinstance(safe_gesture, (int, str)) or (isinstance(safe_gesture, int) and safe_gesture < 0):
+        raise ConfigError(f"{prefix}.safe_gesture", "a label index >= 0 or a class name", safe_gesture)
 
 
 def find_checkpoint(source: str | Path, setting: str = "incremental", subject: str | None = None) -> Path:
@@ -30,7 +70,7 @@ def find_checkpoint(source: str | Path, setting: str = "incremental", subject: s
     folder = source / "checkpoints"
     if not folder.is_dir():
         raise DataFormatError(source, "checkpoints", "a checkpoint file or a run folder with checkpoints/*.pt", "neither")
-    candidates = sorted(p for p in folder.glob(f"*__{setting}.pt") if subject is None or p.name.startswith(f"{subject}__"))
+    candidates = sorted(p for p in folder.glob(f"*__{setting}.pt") if p.is_file() and (subject is None or p.name.startswith(f"{subject}__")))
     if not candidates:
         raise DataFormatError(folder, "checkpoints", f"a checkpoint of setting {setting!r}" + (f" for subject {subject}" if subject else ""), sorted(p.name for p in folder.glob("*.pt")))
     if len(candidates) > 1:
@@ -43,55 +83,162 @@ def config_hash(run_dir: Path) -> str:
     return hashlib.sha256(config.read_bytes()).hexdigest()[:16] if config.is_file() else ""
 
 
-def controller_from_checkpoint(path: str | Path, n_vote: int = 5, dtype: torch.dtype = torch.float32) -> Controller:
-    """A :class:`Controller` holding the checkpoint's model, statistics and signal chain."""
+# -- reading an untrusted checkpoint -----------------------------------------------------------
+def _tensor(path: Path, field: str, value: Any, shape: tuple[int | None, ...], floating: bool = True) -> torch.Tensor:
+    """``value`` must be a finite tensor of ``shape`` (None = any size) and kind; returns it."""
+    kind = "floating-point" if floating else "integer"
+    expected = f"a finite {kind} tensor of shape ({', '.join('n' if s is None else str(s) for s in shape)})"
+    if not isinstance(value, torch.Tensor):
+        raise DataFormatError(path, field, expected, type(value).__name__)
+    ok_kind = value.is_floating_point() if floating else (not value.is_floating_point() and not value.is_complex() and value.dtype != torch.bool)
+    if not ok_kind or value.dim() != len(shape) or any(s is not None and s != n for s, n in zip(shape, value.shape)):
+        raise DataFormatError(path, field, expected, f"{str(value.dtype).replace('torch.', '')} {tuple(value.shape)}")
+    if floating and not bool(torch.isfinite(value).all()):
+        raise DataFormatError(path, field, expected, "non-finite values")
+    return value
+
+
+def _number(path: Path, field: str, value: Any, expected: str, ok) -> float:
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_complex():
+        value = value.item()
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not ok(value):
+        raise DataFormatError(path, field, expected, value if isinstance(value, (int, float, str)) else type(value).__name__)
+    return value
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """A stream checkpoint, every field the controller uses checked (shapes, dtypes, finite)."""
     path = Path(path)
-    ckpt = torch.load(path, weights_only=True)
-    for key in ("state", "chain", "fs", "powerline", "n_channels", "class_names", "norm_min", "norm_max"):
+    ckpt = load_tensors(path, WRITTEN_BY_A_RUN)
+    if not isinstance(ckpt, dict):
+        raise DataFormatError(path, "file", WRITTEN_BY_A_RUN, type(ckpt).__name__)
+    for key in CHECKPOINT_KEYS:
         if key not in ckpt:
-            raise DataFormatError(path, key, "a deltacl checkpoint written by a run (python -m deltacl ...)", "missing")
-    state, chain_cfg = ckpt["state"], ckpt["chain"]
+            raise DataFormatError(path, key, WRITTEN_BY_A_RUN, "missing")
+    state, chain = ckpt["state"], ckpt["chain"]
+    if not isinstance(state, dict):
+        raise DataFormatError(path, "state", "the learner's state dict", type(state).__name__)
     if "factor" not in state:
         raise ConfigError("learner", "an RLSC-family learner (rlsc, rf_rlsc) for the on-device exact update", ckpt.get("learner"))
+    if not isinstance(chain, dict) or any(k not in chain for k in CHAIN_KEYS):
+        raise DataFormatError(path, "chain", f"the signal chain's settings {list(CHAIN_KEYS)}", chain if not isinstance(chain, dict) else sorted(chain))
+    names = ckpt["class_names"]
+    if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
+        raise DataFormatError(path, "class_names", "a non-empty list of class names", names)
+    n_channels = int(_number(path, "n_channels", ckpt["n_channels"], "a positive channel count", lambda v: v >= 1 and float(v).is_integer()))
+    _number(path, "fs", ckpt["fs"], "a positive sampling rate in Hz", lambda v: v > 0)
+    _number(path, "powerline", ckpt["powerline"], "a positive mains frequency in Hz", lambda v: v > 0)
+    for key in ("norm_min", "norm_max"):
+        _tensor(path, key, ckpt[key], (n_channels,))
+    _check_model_state(path, state, n_channels, len(names))
+    return ckpt
+
+
+def _check_model_state(path: Path, state: dict, n_channels: int, n_labels: int) -> None:
+    """The learner's tensors fit each other, the channels and the class names."""
+    rff = "omega" in state or "phase" in state
+    if rff:
+        omega = _tensor(path, "state.omega", state.get("omega"), (n_channels, None))
+        _tensor(path, "state.phase", state.get("phase"), (omega.shape[1],))
+    n_inputs = state["omega"].shape[1] if rff else n_channels
+    m = n_inputs + int(fit_intercept_of(path, state))
+    factor = _tensor(path, "state.factor", state["factor"], (m, m))
+    if not bool((torch.diagonal(factor) != 0).all()):
+        raise DataFormatError(path, "state.factor", "an upper Cholesky factor (non-zero diagonal)", "a singular matrix")
+    classes = _tensor(path, "state.classes", state.get("classes"), (None,), floating=False)
+    _tensor(path, "state.targets", state.get("targets"), (m, classes.numel()))
+    if classes.numel() == 0 or int(classes.min()) < 0 or int(classes.max()) >= n_labels or classes.unique().numel() != classes.numel():
+        raise DataFormatError(path, "state.classes", f"distinct labels in [0, {n_labels - 1}] (one per class name)", classes.tolist())
+    _number(path, "state.forgetting", state.get("forgetting"), "a forgetting factor in (0, 1]", lambda v: 0 < v <= 1)
+
+
+def fit_intercept_of(path: Path, state: dict) -> bool:
+    """``state["fit_intercept"]`` (0-d bool or 0/1); absent = False (no constant feature)."""
+    value = state.get("fit_intercept", False)
+    if isinstance(value, torch.Tensor) and value.numel() == 1:
+        value = value.item()
+    if value not in (0, 1, True, False) or isinstance(value, float) and not value.is_integer():
+        raise DataFormatError(path, "state.fit_intercept", "a 0-d bool or 0/1 tensor", value)
+    return bool(value)
+
+
+def safe_label(safe_gesture: int | str, class_names: list[str]) -> int:
+    """A label index from an index or a class name."""
+    if isinstance(safe_gesture, str):
+        if safe_gesture.isdigit():
+            safe_gesture = int(safe_gesture)
+        elif safe_gesture in class_names:
+            return class_names.index(safe_gesture)
+        else:
+            raise ConfigError("export.safe_gesture", f"a label index or one of {class_names}", safe_gesture)
+    if not 0 <= safe_gesture < len(class_names):
+        raise ConfigError("export.safe_gesture", f"a label in [0, {len(class_names) - 1}] ({class_names})", safe_gesture)
+    return safe_gesture
+
+
+def controller_from_checkpoint(
+    path: str | Path,
+    n_vote: int = 5,
+    dtype: torch.dtype = torch.float32,
+    fault_limit: float = DEFAULT_FAULT_LIMIT,
+    safe_gesture: int | str = DEFAULT_SAFE_GESTURE,
+) -> Controller:
+    """A :class:`Controller` holding the checkpoint's model, statistics and signal chain."""
+    path = Path(path)
+    dtype_name = str(dtype).replace("torch.", "")
+    check_export_settings(n_vote, dtype_name, fault_limit, safe_gesture)
+    ckpt = read_checkpoint(path)
+    state, chain_cfg = ckpt["state"], ckpt["chain"]
     if chain_cfg["filter_mode"] != "causal":
         warnings.warn(
             f"{path}: the model was trained on {chain_cfg['filter_mode']} features but the controller filters causally; "
             "train with preprocessing=causal for decisions that match the offline pipeline",
             stacklevel=2,
         )
-    chain = SignalChain(
-        mode="causal",
-        notch_quality=chain_cfg["notch_quality"],
-        band_low=chain_cfg["band"][0],
-        band_high=chain_cfg["band"][1],
-        band_order=chain_cfg["band_order"],
-        window_ms=chain_cfg["window_ms"],
-        hop_ms=chain_cfg["hop_ms"],
-    )
+    try:
+        chain = SignalChain(
+            mode="causal",
+            notch_quality=chain_cfg["notch_quality"],
+            band_low=chain_cfg["band"][0],
+            band_high=chain_cfg["band"][1],
+            band_order=chain_cfg["band_order"],
+            window_ms=chain_cfg["window_ms"],
+            hop_ms=chain_cfg["hop_ms"],
+        )
+    except (TypeError, IndexError, KeyError) as exc:
+        raise DataFormatError(path, "chain", "the signal chain's settings as a run writes them", f"{chain_cfg} ({exc})") from None
     fs = float(ckpt["fs"])
     window, hop = chain.window_samples(fs)
-    return Controller(
-        sos=chain.sos(fs, float(ckpt["powerline"])),
-        fs=fs,
-        n_channels=int(ckpt["n_channels"]),
-        window=window,
-        hop=hop,
-        norm_min=ckpt["norm_min"],
-        norm_max=ckpt["norm_max"],
-        omega=state.get("omega"),
-        phase=state.get("phase"),
-        factor=state["factor"],
-        targets=state["targets"],
-        classes=state["classes"],
-        class_names=list(ckpt["class_names"]),
-        forgetting=float(state["forgetting"]),
-        n_vote=n_vote,
-        config_hash=config_hash(path.parent.parent),
-        version=deltacl.__version__,
-        dtype=dtype,
-    )
+    class_names = list(ckpt["class_names"])
+    try:
+        return Controller(
+            sos=chain.sos(fs, float(ckpt["powerline"])),
+            fs=fs,
+            n_channels=int(ckpt["n_channels"]),
+            window=window,
+            hop=hop,
+            norm_min=ckpt["norm_min"],
+            norm_max=ckpt["norm_max"],
+            omega=state.get("omega"),
+            phase=state.get("phase"),
+            factor=state["factor"],
+            targets=state["targets"],
+            classes=state["classes"],
+            class_names=class_names,
+            forgetting=float(state["forgetting"]),
+            n_vote=n_vote,
+            config_hash=config_hash(path.parent.parent),
+            version=deltacl.__version__,
+            dtype=dtype,
+            fault_limit=float(fault_limit),
+            safe_gesture=safe_label(safe_gesture, class_names),
+            fit_intercept=fit_intercept_of(path, state),
+        )
+    except ValueError as exc:  # settings that only the checkpoint makes impossible (e.g. window % hop)
+        raise DataFormatError(path, "chain", "settings a streaming controller can run", str(exc)) from None
 
 
+# -- saving, the manifest, verified loading -----------------------------------------------------
 def metadata(controller: Controller, source: Path) -> dict:
     return {
         "fs": controller.fs,
@@ -105,30 +252,116 @@ def metadata(controller: Controller, source: Path) -> dict:
         "torch_version": torch.__version__,
         "source": str(source),
         "dtype": str(controller.norm_min.dtype).replace("torch.", ""),
+        "fault_limit": controller.fault_limit,
+        "safe_gesture": controller.safe_gesture,
+        "fit_intercept": controller.fit_intercept,
+    }
+
+
+def manifest_path(path: str | Path) -> Path:
+    """``controller.pt`` -> ``controller.pt.manifest.json`` (same folder)."""
+    path = Path(path)
+    return path.with_name(path.name + MANIFEST_SUFFIX)
+
+
+def manifest(controller: Controller, data: bytes, source: Path) -> dict:
+    """What the manifest records: the file's sha256 and size, and the setup it was built for."""
+    return {
+        "format": MANIFEST_FORMAT,
+        "file": None,  # filled in by save_controller (the name, not the folder: files move)
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "size_bytes": len(data),
+        **metadata(controller, source),
+        "n_classes": len(controller.class_names),
     }
 
 
 def save_controller(controller: Controller, out: str | Path, source: Path | None = None) -> Path:
-    """Script and save; the metadata also travels as ``metadata.json`` inside the archive."""
+    """Script and save ``out`` and its manifest (both written atomically, controller first)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     scripted = torch.jit.script(controller)
-    tmp = out.with_name(f".{out.name}.tmp")
-    torch.jit.save(scripted, str(tmp), _extra_files={METADATA: json.dumps(metadata(controller, source or out), indent=2)})
-    tmp.replace(out)
+    buffer = io.BytesIO()
+    torch.jit.save(scripted, buffer, _extra_files={METADATA: json.dumps(metadata(controller, source or out), indent=2)})
+    data = buffer.getvalue()
+    record = manifest(controller, data, source or out) | {"file": out.name}
+    _atomic_write(out, data)
+    _atomic_write(manifest_path(out), (json.dumps(record, indent=2, sort_keys=True) + "\n").encode())
     return out
 
 
-def load_controller(path: str | Path, fs: float | None = None, n_channels: int | None = None) -> torch.jit.ScriptModule:
-    """``torch.jit.load`` with a check of the recording setup the controller was built for."""
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def read_manifest(path: Path) -> dict:
+    """The manifest beside ``path``, checked for the fields :func:`load_controller` needs."""
+    where = manifest_path(path)
+    if not where.is_file():
+        raise DataFormatError(where, "file", "the manifest save_controller writes beside the controller (verify=False only for development)", "missing")
+    try:
+        record = json.loads(where.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataFormatError(where, "file", "a JSON manifest written by save_controller", f"unreadable ({exc})") from None
+    if not isinstance(record, dict) or record.get("format") != MANIFEST_FORMAT:
+        raise DataFormatError(where, "format", repr(MANIFEST_FORMAT), record.get("format") if isinstance(record, dict) else type(record).__name__)
+    digest = record.get("sha256")
+    if not isinstance(digest, str) or len(digest) != 64:
+        raise DataFormatError(where, "sha256", "the 64 hex digits of the controller's sha256", digest)
+    return record
+
+
+def load_controller(path: str | Path, fs: float | None = None, n_channels: int | None = None, verify: bool = True) -> torch.jit.ScriptModule:
+    """``torch.jit.load`` of a controller, verified first.
+
+    With ``verify`` (the default) the manifest beside the file must exist and its sha256 must
+    match the file's bytes, checked *before* loading (a TorchScript file is code); the bytes
+    that were hashed are the ones loaded. ``fs`` / ``n_channels``: the recording setup the
+    controller must have been built for. ``verify=False`` skips the manifest (development
+    only: any file is then loaded and its code run).
+    """
     path = Path(path)
     if not path.is_file():
         raise DataFormatError(path, "file", "a controller saved by python -m deltacl.export", "no such file")
+    data = path.read_bytes()
+    record = None
+    if verify:
+        record = read_manifest(path)
+        digest = hashlib.sha256(data).hexdigest()
+        if digest != record["sha256"]:
+            raise DataFormatError(
+                path, "sha256", f"{record['sha256']} as recorded in {manifest_path(path).name} (the file changed after export; "
+                "a controller is code: load only one from a trusted source)", digest,
+            )
+        _check_setup(path, record, fs, n_channels)
     extra = {METADATA: ""}
-    module = torch.jit.load(str(path), _extra_files=extra)
-    meta = json.loads(extra[METADATA] or "{}")
-    if fs is not None and float(meta.get("fs", -1)) != float(fs):
-        raise DataFormatError(path, "fs", f"a controller built for {fs} Hz", f"{meta.get('fs')} Hz")
-    if n_channels is not None and int(meta.get("n_channels", -1)) != int(n_channels):
-        raise DataFormatError(path, "n_channels", f"a controller built for {n_channels} channels", meta.get("n_channels"))
+    try:
+        module = torch.jit.load(io.BytesIO(data), _extra_files=extra)
+    except Exception as exc:  # noqa: BLE001 - a damaged archive fails in torch's C++ with many messages
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise DataFormatError(path, "file", "a TorchScript controller saved by python -m deltacl.export", f"unloadable ({type(exc).__name__}: {reason[:200]})") from None
+    try:
+        found = {k: getattr(module, k) for k in ("fs", "n_channels", "window", "hop", "class_names")}
+    except AttributeError as exc:
+        raise DataFormatError(path, "file", "a deltacl controller (fs, n_channels, window, hop, class_names)", f"a TorchScript module without them ({exc})") from None
+    if record is not None:
+        for key, value in found.items():
+            if (list(value) if key == "class_names" else value) != record.get(key):
+                raise DataFormatError(path, key, f"{record.get(key)!r} as in its manifest", value)
+    _check_setup(path, found, fs, n_channels)
     return module
+
+
+def _check_setup(path: Path, declared: dict, fs: float | None, n_channels: int | None) -> None:
+    if fs is not None and float(declared.get("fs", -1)) != float(fs):
+        raise DataFormatError(path, "fs", f"a controller built for {fs} Hz", f"{declared.get('fs')} Hz")
+    if n_channels is not None and int(declared.get("n_channels", -1)) != int(n_channels):
+        raise DataFormatError(path, "n_channels", f"a controller built for {n_channels} channels", declared.get("n_channels"))

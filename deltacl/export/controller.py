@@ -11,10 +11,51 @@ It also runs the daily calibration on the device: :meth:`Controller.calibrate` s
 normalization from the day's calibration recording, :meth:`Controller.update` folds the
 calibration windows into the float64 Cholesky factor exactly as
 :meth:`deltacl.learners.RLSC.update` does (``A <- beta A + Phi^T Phi``, ``W = A^{-1} b``).
+With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
+the last column after the feature map (after min-max for linear RLSC, after the random
+Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
 
 Offline, the same decisions come from the pipeline in causal mode
 (``preprocessing=causal``): a run is filtered from the steady state of its first sample,
 which is what the first ``step`` after :meth:`reset` does.
+
+Fault policy (what a prosthesis engineer can rely on)
+-----------------------------------------------------
+A *faulted sample* is one value ``block[t, ch]`` that is NaN, +-Inf or larger in magnitude
+than ``fault_limit`` (in the recording's unit; default :data:`DEFAULT_FAULT_LIMIT`).
+
+* It never enters the filter: it is replaced by that channel's last good sample
+  (sample-and-hold; before any good sample of a channel since :meth:`reset`, by the channel's
+  first good sample in the block, or 0 if it has none). Holding keeps the signal
+  continuous, so the filter sees no step (zeroing would inject a step of the DC offset -- up
+  to tens of mV on some amplifiers -- and ring the 50 Hz notch for several hundred ms); the
+  filter state stays bounded and there is no transient when clean data returns.
+* ``n_faults`` counts the replaced values: one per (sample, channel), cumulative since the
+  module was loaded (:meth:`reset` does not clear it; it is a device diagnostic).
+  ``n_fault_ticks`` counts the ticks that fell back to the safe gesture, and ``faulted``
+  says whether the last tick did. All three are attributes, readable from C++ with
+  ``module.attr("n_faults").toInt()``.
+* While the current RMS window holds a faulted sample (the tick of the faulted block and
+  the ``window / hop - 1`` ticks after it) :meth:`step` returns ``(safe_gesture,
+  safe_gesture, scores)``: ``safe_gesture`` (default 0 = rest) for both the voted and the
+  raw decision; ``scores`` are those of the held signal, finite for every trained label.
+* Each faulted tick empties the majority vote, so decisions from before or during a fault
+  never outvote the first clean ones: after recovery the vote builds up again from clean
+  ticks, as after :meth:`reset` (but the filter keeps its state).
+* Recovery needs no :meth:`reset`: the first tick whose window is clean again decides
+  normally. A channel that stays broken keeps the hand on the safe gesture.
+* The daily path refuses bad input instead of repairing it: :meth:`features` refuses a
+  segment with a faulted sample; :meth:`calibrate` and :meth:`update` refuse non-finite
+  windows, labels that are not integers in range, and any input whose update would not be
+  finite. Every check runs before any state changes (all-or-nothing): a refused call leaves
+  the controller bit-identical.
+
+Why ``DEFAULT_FAULT_LIMIT = 1e5`` (recording units): the DELTA amplifier and the synthetic
+data are in microvolts with a +-16 384 uV full scale, the flexemg loader gives millivolts;
+1e5 is beyond full scale in either unit, so no sample a real ADC can produce is ever
+flagged, while every accepted sample keeps the float32 filter output and its squares finite
+by a wide margin. A device that knows its full scale should export with ``fault_limit`` set
+to it (``python -m deltacl.export --fault-limit``).
 """
 
 from __future__ import annotations
@@ -28,6 +69,13 @@ from torch import nn
 from deltacl.signal.normalize import inverse_span
 from deltacl.signal.sos import SOSFilter
 
+#: |sample| above this (in the recording's unit) is a fault; see the module docstring.
+DEFAULT_FAULT_LIMIT = 1e5
+#: The gesture the hand falls back to while the window holds a fault: label 0 (rest).
+DEFAULT_SAFE_GESTURE = 0
+#: Dtypes of the tick: float16 overflows the squared filter output (NaN scores).
+TICK_DTYPES = (torch.float32, torch.float64)
+
 
 class Controller(nn.Module):
     """Scriptable controller; build it with :func:`deltacl.export.build.controller_from_checkpoint`.
@@ -38,10 +86,14 @@ class Controller(nn.Module):
         window, hop: RMS window and tick length in samples (``window % hop == 0``).
         norm_min, norm_max: ``(channels,)`` min-max statistics.
         omega, phase: random Fourier features ``(channels, M)``, ``(M,)``; ``None`` = linear RLSC.
-        factor, targets: float64 ``R (m, m)`` and ``b (m, c)`` of the learner.
+        factor, targets: float64 ``R (m, m)`` and ``b (m, c)`` of the learner, ``m`` = model
+            features (channels or M, plus 1 with ``fit_intercept``).
         classes: ``(c,)`` label of each learner column; class_names: name of every label.
         forgetting: the learner's forgetting factor; n_vote: majority-vote length.
-        dtype: dtype of the tick (float32 for the device; float64 for bit-level parity checks).
+        dtype: dtype of the tick: float32 (the device) or float64 (bit-level parity checks).
+        fault_limit: ``|sample|`` above this is a fault (recording units; module docstring).
+        safe_gesture: label returned while the RMS window holds a fault.
+        fit_intercept: the model's features are ``[z, 1]`` (constant last).
     """
 
     def __init__(
@@ -64,13 +116,19 @@ class Controller(nn.Module):
         config_hash: str = "",
         version: str = "",
         dtype: torch.dtype = torch.float32,
+        fault_limit: float = DEFAULT_FAULT_LIMIT,
+        safe_gesture: int = DEFAULT_SAFE_GESTURE,
+        fit_intercept: bool = False,
     ) -> None:
         super().__init__()
-        if window % hop != 0:
-            raise ValueError(f"Controller: window ({window}) must be a multiple of hop ({hop}) to stream RMS by blocks")
-        if n_vote < 1:
-            raise ValueError(f"Controller: n_vote must be >= 1, got {n_vote}")
         n_labels = len(class_names)
+        n_inputs = omega.shape[1] if omega is not None else int(n_channels)
+        _check_settings(window, hop, n_vote, dtype, fault_limit, safe_gesture, n_labels)
+        if factor.shape != (n_inputs + int(fit_intercept),) * 2 or targets.shape != (factor.shape[0], classes.numel()):
+            raise ValueError(
+                f"Controller: factor {tuple(factor.shape)} and targets {tuple(targets.shape)} do not fit {n_inputs} model features"
+                f"{' + 1 intercept' if fit_intercept else ''} and {classes.numel()} learner classes"
+            )
         if int(classes.max()) >= n_labels:
             raise ValueError(f"Controller: learner class {int(classes.max())} has no name among {n_labels} class names")
         self.fs = float(fs)
@@ -85,17 +143,24 @@ class Controller(nn.Module):
         self.version = version
         self.forgetting = float(forgetting)
         self.use_rff = omega is not None
-        m = factor.shape[0]
-        self.rff_scale = math.sqrt(2.0 / m) if self.use_rff else 1.0
+        self.fit_intercept = bool(fit_intercept)
+        self.rff_scale = math.sqrt(2.0 / n_inputs) if self.use_rff else 1.0
+        self.fault_limit = float(fault_limit)
+        self.safe_gesture = int(safe_gesture)
         self.filter = SOSFilter(sos.numpy(), block=self.hop).to(dtype)  # the tick
         self.filter64 = SOSFilter(sos.numpy(), block=self.hop)  # calibration windows, as offline
         self.register_buffer("filter_state", torch.zeros(self.filter.state_size, n_channels, dtype=dtype))
         self.register_buffer("block_power", torch.zeros(self.n_blocks, n_channels, dtype=dtype))
         self.register_buffer("votes", torch.full((self.n_vote,), -1, dtype=torch.int64))
+        self.register_buffer("held", torch.zeros(n_channels, dtype=dtype))  # last good sample per channel
         self.started = False
         self.filled = 0
         self.position = 0
         self.n_votes = 0
+        self.n_faults = 0
+        self.n_fault_ticks = 0
+        self.faulted = False
+        self.fault_ticks_left = 0
         # float64 masters for the exact on-device update, dtype copies for the tick
         self.register_buffer("norm_min64", norm_min.double().clone())
         self.register_buffer("norm_scale64", inverse_span(norm_min.double(), norm_max.double()))
@@ -106,6 +171,7 @@ class Controller(nn.Module):
         self.register_buffer("omega64", (omega if omega is not None else torch.zeros(n_channels, 0)).double().clone())
         self.register_buffer("phase64", (phase if phase is not None else torch.zeros(0)).double().clone())
         # Learner columns spread over all labels; labels never trained on stay masked.
+        m = factor.shape[0]
         full_targets = torch.zeros(m, n_labels, dtype=torch.float64)
         full_targets[:, classes] = targets.double()
         seen = torch.zeros(n_labels, dtype=torch.bool)
@@ -114,19 +180,25 @@ class Controller(nn.Module):
         self.register_buffer("targets", full_targets)
         self.register_buffer("seen", seen)
         self.register_buffer("weights64", torch.cholesky_solve(full_targets, self.factor, upper=True))
-        self.register_buffer("weights", self.weights64.to(dtype))
+        # the tick's copies: weights of z (n_inputs, n_labels) and the intercept row (0 without)
+        self.register_buffer("weights", torch.zeros(n_inputs, n_labels, dtype=dtype))
+        self.register_buffer("bias", torch.zeros(n_labels, dtype=dtype))
+        self._refresh_tick_weights()
 
     # -- streaming ----------------------------------------------------------------------
     @torch.jit.export
     def reset(self) -> None:
-        """Forget the signal history (filter state, RMS buffer, votes); keep the model."""
+        """Forget the signal history (filter state, RMS buffer, votes, held samples); keep the
+        model and the fault counters."""
         self.started = False
         self.filled = 0
         self.position = 0
-        self.n_votes = 0
+        self.faulted = False
+        self.fault_ticks_left = 0
         self.filter_state.zero_()
         self.block_power.zero_()
-        self.votes.fill_(-1)
+        self.held.zero_()
+        self._clear_votes()
 
     @torch.jit.export
     def step(self, block: torch.Tensor) -> Tuple[int, int, torch.Tensor]:
@@ -134,14 +206,21 @@ class Controller(nn.Module):
 
         ``gesture`` is the majority-voted decision and ``scores`` the ``(n_labels,)`` class
         scores (untrained labels at -inf). Until a full window has arrived all three say
-        "no decision yet": ``(-1, -1, empty tensor)``.
+        "no decision yet": ``(-1, -1, empty tensor)``. While the window holds a faulted
+        sample both decisions are ``safe_gesture`` (module docstring: fault policy).
         """
         if block.dim() != 2 or block.size(0) != self.hop or block.size(1) != self.n_channels:
             raise ValueError(
                 "Controller.step: expected a block of shape (hop, channels) = (" + str(self.hop) + ", " + str(self.n_channels)
                 + "), got (" + ", ".join([str(s) for s in block.shape]) + ")"
             )
+        if block.dtype == torch.bool or block.is_complex():
+            raise ValueError("Controller.step: expected real samples (a float or integer block), got " + _dtype_name(block))
         x = block.to(self.norm_min.dtype)
+        # NaN propagates through amax, so this one comparison also catches NaN and Inf
+        if not bool(x.abs().amax() <= self.fault_limit):
+            x = self._hold_faults(x)
+        self.held.copy_(x[-1])
         if not self.started:
             self.filter_state.copy_(self.filter.initial_state(x[0]))
             self.started = True
@@ -150,19 +229,48 @@ class Controller(nn.Module):
         self.block_power[self.position] = (y * y).sum(0)
         self.position = (self.position + 1) % self.n_blocks
         self.filled = min(self.filled + 1, self.n_blocks)
+        self.faulted = self.fault_ticks_left > 0
+        if self.faulted:
+            self.fault_ticks_left -= 1
         if self.filled < self.n_blocks:
             return -1, -1, torch.empty(0, dtype=x.dtype)
         rms = torch.sqrt(self.block_power.sum(0) / float(self.window))
         scores = self._scores(rms.unsqueeze(0))[0]
+        if self.faulted:
+            self.n_fault_ticks += 1
+            self._clear_votes()
+            return self.safe_gesture, self.safe_gesture, scores
         raw = int(scores.argmax())
         return self._vote(raw), raw, scores
+
+    def _hold_faults(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: (hop, channels)`` with every faulted value replaced by its channel's last good one.
+
+        Counts them in ``n_faults`` and keeps the window faulted for the next ``n_blocks`` ticks.
+        """
+        good = x.abs() <= self.fault_limit  # False for NaN too
+        self.n_faults += int((~good).sum())
+        self.fault_ticks_left = self.n_blocks
+        channels = torch.arange(self.n_channels)
+        if not self.started:
+            # nothing held yet: a channel starts from its first good sample of the block
+            first_good = good.to(torch.int64).argmax(0)
+            self.held.copy_(torch.where(good.any(0), x[first_good, channels], torch.zeros_like(self.held)))
+        rows = torch.arange(self.hop).unsqueeze(1).expand(self.hop, self.n_channels)
+        last_good_row = torch.where(good, rows, torch.full_like(rows, -1)).cummax(0).values
+        from_block = x.gather(0, last_good_row.clamp(min=0))
+        return torch.where(last_good_row >= 0, from_block, self.held.unsqueeze(0).expand(self.hop, self.n_channels))
 
     def _scores(self, rms: torch.Tensor) -> torch.Tensor:
         z = (rms - self.norm_min) * self.norm_scale
         if self.use_rff:
             z = torch.cos(torch.addmm(self.phase, z, self.omega)) * self.rff_scale
-        scores = z @ self.weights
+        scores = torch.addmm(self.bias, z, self.weights)
         return scores.masked_fill(~self.seen, float("-inf"))
+
+    def _clear_votes(self) -> None:
+        self.n_votes = 0
+        self.votes.fill_(-1)
 
     def _vote(self, raw: int) -> int:
         self.votes[self.n_votes % self.n_vote] = raw
@@ -185,7 +293,8 @@ class Controller(nn.Module):
         """RMS windows ``(n_windows, channels)`` of one continuous raw recording ``(n, channels)``.
 
         Filtered from the steady state of its first sample, full windows every ``hop`` samples:
-        the offline causal chain's features of that run.
+        the offline causal chain's features of that run. A segment with a faulted sample
+        (NaN, Inf or beyond ``fault_limit``) is refused: calibrate from clean recordings.
         """
         self._check_segment(segment)
         x = segment.to(torch.float64)
@@ -196,8 +305,7 @@ class Controller(nn.Module):
     @torch.jit.export
     def calibrate(self, features: torch.Tensor) -> None:
         """Set the min-max statistics from the day's calibration windows ``(n, channels)``."""
-        if features.dim() != 2 or features.size(1) != self.n_channels or features.size(0) == 0:
-            raise ValueError("Controller.calibrate: expected non-empty (n, channels) RMS windows with channels = " + str(self.n_channels))
+        self._check_windows("Controller.calibrate", features)
         lo = features.min(0).values.double()
         hi = features.max(0).values.double()
         self.norm_min64.copy_(lo)
@@ -207,35 +315,147 @@ class Controller(nn.Module):
 
     @torch.jit.export
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
-        """Exact update with the day's calibration windows ``(k, channels)`` and labels ``(k,)``."""
-        if features.dim() != 2 or features.size(1) != self.n_channels or features.size(0) == 0:
-            raise ValueError("Controller.update: expected non-empty (k, channels) RMS windows with channels = " + str(self.n_channels))
-        if labels.dim() != 1 or labels.size(0) != features.size(0):
-            raise ValueError("Controller.update: expected one label per window")
-        if int(labels.min()) < 0 or int(labels.max()) >= self.n_labels:
-            raise ValueError("Controller.update: labels must be in [0, " + str(self.n_labels - 1) + "]")
-        z = (features.double() - self.norm_min64) * self.norm_scale64
-        if self.use_rff:
-            z = torch.cos(torch.addmm(self.phase64, z, self.omega64)) * self.rff_scale
+        """Exact update with the day's calibration windows ``(k, channels)`` and labels ``(k,)``.
+
+        Everything is checked and computed before the model changes: a refused update
+        leaves factor, targets and weights bit-identical.
+        """
+        self._check_windows("Controller.update", features)
+        self._check_labels(labels, features.size(0))
+        labels = labels.to(torch.int64)
+        z = self._model_features64(features.double())
         gram = self.factor.t() @ self.factor
         gram = gram * self.forgetting + z.t() @ z
-        self.factor.copy_(torch.linalg.cholesky(gram, upper=True))
+        factor, info = torch.linalg.cholesky_ex(gram, upper=True)
+        if int(info) != 0 or not bool(torch.isfinite(factor).all()):
+            raise RuntimeError(
+                "Controller.update: the updated Gram matrix is not positive-definite (the windows are finite but too large "
+                "for the model's normalization?); nothing was changed"
+            )
         onehot = torch.zeros(labels.size(0), self.n_labels, dtype=torch.float64)
         onehot[torch.arange(labels.size(0)), labels] = 1.0
-        self.targets.copy_(self.targets * self.forgetting + z.t() @ onehot)
+        targets = self.targets * self.forgetting + z.t() @ onehot
+        weights = torch.cholesky_solve(targets, factor, upper=True)
+        if not bool(torch.isfinite(weights).all()):
+            raise RuntimeError("Controller.update: the update would give non-finite weights; nothing was changed")
+        self.factor.copy_(factor)
+        self.targets.copy_(targets)
         self.seen[labels] = True
-        self.weights64.copy_(torch.cholesky_solve(self.targets, self.factor, upper=True))
-        self.weights.copy_(self.weights64.to(self.weights.dtype))
+        self.weights64.copy_(weights)
+        self._refresh_tick_weights()
 
     @torch.jit.export
     def scores_of_features(self, features: torch.Tensor) -> torch.Tensor:
         """Class scores ``(n, n_labels)`` of raw RMS windows ``(n, channels)`` (no streaming)."""
         return self._scores(features.to(self.norm_min.dtype))
 
+    def _model_features64(self, features: torch.Tensor) -> torch.Tensor:
+        """float64 ``(k, channels)`` RMS windows -> the model's ``(k, m)`` features (with the 1 column)."""
+        z = (features - self.norm_min64) * self.norm_scale64
+        if self.use_rff:
+            z = torch.cos(torch.addmm(self.phase64, z, self.omega64)) * self.rff_scale
+        if self.fit_intercept:
+            z = torch.cat([z, torch.ones(z.size(0), 1, dtype=z.dtype)], dim=1)
+        return z
+
+    def _refresh_tick_weights(self) -> None:
+        n_inputs = self.weights.size(0)
+        self.weights.copy_(self.weights64[:n_inputs].to(self.weights.dtype))
+        if self.fit_intercept:
+            self.bias.copy_(self.weights64[n_inputs].to(self.bias.dtype))
+
+    # -- input checks (TorchScript: explicit messages) --------------------------------------
     def _check_segment(self, segment: torch.Tensor) -> None:
         if segment.dim() != 2 or segment.size(1) != self.n_channels or segment.size(0) < self.window:
             raise ValueError(
-                "Controller: expected a raw segment of shape (n >= window = " + str(self.window) + ", channels = " + str(self.n_channels) + ")"
+                "Controller.features: expected a raw segment of shape (n >= window = " + str(self.window) + ", channels = "
+                + str(self.n_channels) + "), got (" + ", ".join([str(s) for s in segment.shape]) + ")"
+            )
+        if segment.dtype == torch.bool or segment.is_complex():
+            raise ValueError("Controller.features: expected real samples (float or integer), got " + _dtype_name(segment))
+        bad = ~(segment.double().abs() <= self.fault_limit)
+        n_bad = int(bad.sum())
+        if n_bad > 0:
+            first = int(bad.any(1).to(torch.int64).argmax())
+            raise ValueError(
+                "Controller.features: the segment holds " + str(n_bad) + " faulted samples (NaN, Inf or |x| > fault_limit = "
+                + str(self.fault_limit) + "), the first at sample " + str(first) + "; calibrate from a clean recording"
+            )
+
+    def _check_windows(self, where: str, features: torch.Tensor) -> None:
+        if features.dim() != 2 or features.size(1) != self.n_channels or features.size(0) == 0:
+            raise ValueError(
+                where + ": expected non-empty (n, channels) RMS windows with channels = " + str(self.n_channels) + ", got ("
+                + ", ".join([str(s) for s in features.shape]) + ")"
+            )
+        if not features.is_floating_point():
+            raise ValueError(where + ": expected floating-point RMS windows, got " + _dtype_name(features))
+        bad = ~torch.isfinite(features)
+        n_bad = int(bad.sum())
+        if n_bad > 0:
+            first = int(bad.any(1).to(torch.int64).argmax())
+            raise ValueError(
+                where + ": " + str(n_bad) + " RMS values are NaN or infinite, the first in window " + str(first)
+                + "; nothing was changed"
+            )
+
+    def _check_labels(self, labels: torch.Tensor, n_windows: int) -> None:
+        if labels.is_floating_point() or labels.is_complex() or labels.dtype == torch.bool or labels.dtype == torch.uint8:
+            raise ValueError(
+                "Controller.update: expected integer labels (int64, int32, int16 or int8), got " + _dtype_name(labels)
+                + "; nothing was changed"
+            )
+        if labels.dim() != 1 or labels.size(0) != n_windows:
+            raise ValueError(
+                "Controller.update: expected one label per window, (" + str(n_windows) + ",), got ("
+                + ", ".join([str(s) for s in labels.shape]) + ")"
+            )
+        if int(labels.min()) < 0 or int(labels.max()) >= self.n_labels:
+            raise ValueError(
+                "Controller.update: labels must be in [0, " + str(self.n_labels - 1) + "], got [" + str(int(labels.min())) + ", "
+                + str(int(labels.max())) + "]; nothing was changed"
             )
 
 
+def _check_settings(window: int, hop: int, n_vote: int, dtype: torch.dtype, fault_limit: float, safe_gesture: int, n_labels: int) -> None:
+    """Refuse a controller that could not run or would give wrong results (plain Python)."""
+    if hop < 1 or window < hop or window % hop != 0:
+        raise ValueError(f"Controller: window ({window}) must be a positive multiple of hop ({hop}) to stream RMS by blocks")
+    if n_vote < 1:
+        raise ValueError(f"Controller: n_vote must be >= 1, got {n_vote}")
+    if dtype not in TICK_DTYPES:
+        raise ValueError(f"Controller: dtype must be torch.float32 or torch.float64, got {dtype} (float16 overflows the squared filter output)")
+    if not (math.isfinite(fault_limit) and fault_limit > 0):
+        raise ValueError(f"Controller: fault_limit must be a finite positive amplitude (recording units), got {fault_limit}")
+    if not 0 <= safe_gesture < n_labels:
+        raise ValueError(f"Controller: safe_gesture must be a label in [0, {n_labels - 1}], got {safe_gesture}")
+
+
+def _dtype_name(x: torch.Tensor) -> str:
+    """The name of ``x.dtype`` (``str(dtype)`` in TorchScript is a number)."""
+    dtype = x.dtype
+    if dtype == torch.bool:
+        return "bool"
+    if dtype == torch.uint8:
+        return "uint8"
+    if dtype == torch.int8:
+        return "int8"
+    if dtype == torch.int16:
+        return "int16"
+    if dtype == torch.int32:
+        return "int32"
+    if dtype == torch.int64:
+        return "int64"
+    if dtype == torch.float16:
+        return "float16"
+    if dtype == torch.bfloat16:
+        return "bfloat16"
+    if dtype == torch.float32:
+        return "float32"
+    if dtype == torch.float64:
+        return "float64"
+    if dtype == torch.complex64:
+        return "complex64"
+    if dtype == torch.complex128:
+        return "complex128"
+    return "dtype code " + str(dtype)

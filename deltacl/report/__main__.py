@@ -14,10 +14,11 @@ from pathlib import Path
 
 import torch
 
-from deltacl.errors import DeltaclError
+from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.report import figures
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
+from deltacl.tensorfile import load_tensors
 
 
 def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[Path]:
@@ -66,9 +67,37 @@ def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[
     return written
 
 
+KPCA_SAMPLE = "a kpca sample written by a run (features (n, d), labels (n,), days (n,))"
+
+
 def kpca(sample_path: Path, gamma: float):
-    sample = torch.load(sample_path, weights_only=True)
+    sample = read_kpca_sample(sample_path)
     return figures.kpca_figure(sample, gamma, sample.get("class_names"), f"subject {sample_path.stem}")
+
+
+def read_kpca_sample(path: Path) -> dict:
+    """A run's ``kpca/<subject>.pt``, checked: finite ``features (n, d)``, integer ``labels`` and
+    ``days (n,)``, optional ``class_names``; anything else is one DataFormatError naming the file."""
+    sample = load_tensors(path, KPCA_SAMPLE)
+    if not isinstance(sample, dict):
+        raise DataFormatError(path, "file", KPCA_SAMPLE, type(sample).__name__)
+    x = sample.get("features")
+    if not isinstance(x, torch.Tensor) or x.dim() != 2 or x.shape[0] < 2 or not x.is_floating_point() or not bool(torch.isfinite(x).all()):
+        raise DataFormatError(path, "features", "a finite (n >= 2, d) float tensor", _describe(x))
+    for key in ("labels", "days"):
+        v = sample.get(key)
+        if not isinstance(v, torch.Tensor) or v.shape != (x.shape[0],) or v.is_floating_point() or v.is_complex() or v.dtype == torch.bool or (v.numel() and int(v.min()) < 0):
+            raise DataFormatError(path, key, f"({x.shape[0]},) non-negative integers, one per feature row", _describe(v))
+    names = sample.get("class_names")
+    if names is not None and (not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names)):
+        raise DataFormatError(path, "class_names", "a list of class names", names)
+    return sample
+
+
+def _describe(value) -> str:
+    if isinstance(value, torch.Tensor):
+        return f"{str(value.dtype).replace('torch.', '')} {tuple(value.shape)}"
+    return "missing" if value is None else type(value).__name__
 
 
 def prediction_times(summaries: list[dict]) -> dict[str, float]:
