@@ -1280,6 +1280,461 @@ def checkpoints_load(run_dir: Path) -> tuple[int, list[str]]:
     return loaded, failures
 
 
+# =========================================================================== the exported controller
+#
+# The prosthesis side (issue 11): sensor faults streamed through the controller, bad daily
+# calibrations, tampered controller files and untrusted checkpoint / kpca files. Every case
+# ends as one of CONTROLLER_OUTCOMES:
+#   clean        - the designed behaviour: faults held and counted, the safe gesture, recovery;
+#                  a refusal with the controller's one-line error and the state bit-identical;
+#                  a DataFormatError naming the file, raised by deltacl with no chained traceback
+#   traceback    - another exception (a torch / pickle error where a one-line refusal was due)
+#   silent wrong - accepted: NaN scores, decisions off the clean stream, a changed model, a
+#                  file loaded (or its code run) that should have been refused
+
+CONTROLLER_OUTCOMES = ("clean", "traceback", "silent wrong")
+CTRL_FS, CTRL_CH, CTRL_M = 1000.0, 8, 32
+CTRL_CLASSES = ("rest", "fist", "open", "point")
+
+
+def controller_emg(n_samples: int, seed: int = 0, n_channels: int = CTRL_CH, fs: float = CTRL_FS, hold_s: float = 1.0):
+    """``(emg (n, channels) float32, labels (n,))``: noise of ~20-80 uV whose channel amplitudes
+    follow a gesture that changes every ``hold_s`` seconds, on a 200 uV DC offset."""
+    import torch
+
+    gen = torch.Generator().manual_seed(seed)
+    patterns = 1.0 + 3.0 * torch.rand(len(CTRL_CLASSES), n_channels, generator=gen)
+    hold = int(hold_s * fs)
+    gestures = torch.randint(0, len(CTRL_CLASSES), (n_samples // hold + 1,), generator=gen)
+    labels = gestures.repeat_interleave(hold)[:n_samples]
+    emg = 20.0 * patterns[labels] * torch.randn(n_samples, n_channels, generator=gen) + 200.0
+    return emg.to(torch.float32), labels
+
+
+def controller_checkpoint(path: Path, seed: int = 0, n_features: int = CTRL_M) -> Path:
+    """A stream checkpoint as a run writes it: RF-RLSC fitted on the causal features of
+    :func:`controller_emg` (100 ms windows every 50 ms, 20-450 Hz)."""
+    import torch
+
+    from deltacl.data.recording import Recording
+    from deltacl.learners import RFRLSC
+    from deltacl.signal.normalize import MinMaxStats
+
+    emg, labels = controller_emg(40 * int(CTRL_FS), seed)
+    hold = int(CTRL_FS)
+    gestures = labels[::hold].tolist()
+    repetition = [gestures[:h].count(g) for h, g in enumerate(gestures)]  # the k-th hold of a gesture is its repetition k
+    repetitions = torch.tensor(repetition).repeat_interleave(hold)[: emg.shape[0]]
+    rec = Recording("S1", 0, emg, labels, repetitions, CTRL_FS, MAINS, CTRL_CLASSES, run_starts=tuple(range(0, emg.shape[0], hold)))
+    signal_chain = chain(mode="causal")
+    feats = signal_chain.features(rec)
+    stats = MinMaxStats(feats.features.min(0).values, feats.features.max(0).values)
+    learner = RFRLSC(lam=0.01, gamma=0.5, n_features=n_features, seed=seed).fit(stats.apply(feats.features), feats.labels)
+    payload = {
+        "fs": CTRL_FS, "powerline": MAINS, "n_channels": CTRL_CH, "class_names": list(CTRL_CLASSES), "subject": "S1",
+        "learner": "rf_rlsc", "state": learner.state_dict(), "norm_min": stats.minimum.clone(), "norm_max": stats.maximum.clone(),
+        "norm_source": "calibration", "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in signal_chain.describe().items()},
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, path)
+    return path
+
+
+def inject_faults(emg, every: int, burst: int = 10, huge: float = 1e30):
+    """A copy of ``emg (n, channels)`` with, in every span of ``every`` samples, one NaN sample
+    (channel 0) at 1/6, a burst of ``burst`` samples of +Inf on channels 1-3 at 1/2 and one
+    ``huge`` sample (channel 4) at 5/6; returns ``(copy, [(sample, channel), ...])``."""
+    out = emg.clone()
+    faulted: list[tuple[int, int]] = []
+    for start in range(0, out.shape[0] - every + 1, every):
+        nan_at, burst_at, huge_at = start + every // 6, start + every // 2, start + 5 * every // 6
+        out[nan_at, 0] = float("nan")
+        out[burst_at : burst_at + burst, 1:4] = float("inf")
+        out[huge_at, 4] = huge
+        faulted += [(nan_at, 0)] + [(t, c) for t in range(burst_at, burst_at + burst) for c in (1, 2, 3)] + [(huge_at, 4)]
+    return out, faulted
+
+
+@dataclass
+class Streamed:
+    """One stream through a controller, tick by tick (``-1`` / empty scores before a full window)."""
+
+    gestures: list[int]
+    raw: list[int]
+    scores: list[Any]
+    tick_ns: list[int]
+
+
+def stream_controller(controller, emg) -> Streamed:
+    """``reset()`` once, then every ``hop`` samples of ``emg (n, channels)`` through ``step``."""
+    import torch
+
+    controller.reset()
+    hop = controller.hop
+    out = Streamed([], [], [], [])
+    with torch.no_grad():
+        for a in range(0, emg.shape[0] - hop + 1, hop):
+            block = emg[a : a + hop]
+            t0 = time.perf_counter_ns()
+            gesture, raw, scores = controller.step(block)
+            out.tick_ns.append(time.perf_counter_ns() - t0)
+            out.gestures.append(gesture)
+            out.raw.append(raw)
+            out.scores.append(scores)
+    return out
+
+
+def fault_window_ticks(faulted: list[tuple[int, int]], hop: int, n_blocks: int) -> set[int]:
+    """Ticks whose RMS window holds a faulted sample: the faulted block's tick and the ``n_blocks - 1`` after."""
+    return {s // hop + k for s, _ in faulted for k in range(n_blocks)}
+
+
+def excluded_ticks(faulted: list[tuple[int, int]], hop: int, n_blocks: int, n_vote: int) -> set[int]:
+    """The faulted windows plus the ``n_vote - 1`` ticks after each, while the vote (emptied by
+    the fault) refills with clean decisions; outside them decisions must equal the clean stream's."""
+    return {s // hop + k for s, _ in faulted for k in range(n_blocks + n_vote - 1)}
+
+
+def compare_fault_stream(controller, clean: Streamed, got: Streamed, faulted: list[tuple[int, int]]) -> dict[str, Any]:
+    """Counts for the fault policy: non-finite scores, off-safe faulted ticks, decisions off the
+    clean stream outside the excluded ticks, fault counter vs injected, tick times."""
+    import torch
+
+    seen = controller.seen
+    window = fault_window_ticks(faulted, controller.hop, controller.n_blocks)
+    excluded = excluded_ticks(faulted, controller.hop, controller.n_blocks, controller.n_vote)
+    decided = [t for t, r in enumerate(got.raw) if r >= 0]
+    nonfinite = sum(not bool(torch.isfinite(got.scores[t][seen]).all()) for t in decided)
+    not_safe = sum(got.gestures[t] != controller.safe_gesture or got.raw[t] != controller.safe_gesture for t in decided if t in window)
+    differ = sum(got.gestures[t] != clean.gestures[t] or got.raw[t] != clean.raw[t] for t in range(len(got.raw)) if t not in excluded)
+    return {
+        "ticks": len(got.raw), "injected": len(faulted), "n_faults": int(controller.n_faults), "fault_ticks": len(window & set(decided)),
+        "nonfinite_ticks": nonfinite, "faulted_not_safe": not_safe, "differ_outside": differ, "excluded": len(excluded),
+        "clean_p99_us": float(np.percentile(clean.tick_ns, 99)) / 1e3,
+        "faulted_max_us": max((got.tick_ns[s // controller.hop] for s, _ in faulted), default=0) / 1e3,
+    }
+
+
+def stream_fault_outcome(make, emg, inject) -> str:
+    """``make()`` a fresh controller; stream ``emg`` clean and with ``inject(emg) -> (emg, faulted)``."""
+    try:
+        clean = stream_controller(make(), emg)
+        faulty, faulted = inject(emg)
+        controller = make()
+        report = compare_fault_stream(controller, clean, stream_controller(controller, faulty), faulted)
+    except Exception:  # noqa: BLE001 - that is what is measured
+        return "traceback"
+    ok = report["nonfinite_ticks"] == 0 and report["faulted_not_safe"] == 0 and report["differ_outside"] == 0 and report["n_faults"] == report["injected"]
+    return "clean" if ok else "silent wrong"
+
+
+def controller_state(controller) -> dict[str, Any]:
+    """Every buffer (model, statistics, filter state, votes) and every streaming counter."""
+    state = {k: v.clone() for k, v in controller.state_dict().items()}
+    for name in ("started", "filled", "position", "n_votes", "n_faults", "n_fault_ticks", "faulted", "fault_ticks_left"):
+        if hasattr(controller, name):
+            state[name] = getattr(controller, name)
+    return state
+
+
+def same_state(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    import torch
+
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) if isinstance(a[k], torch.Tensor) else a[k] == b[k] for k in a)
+
+
+def refusal_outcome(controller, call: Callable[[Any], Any]) -> str:
+    """``call(controller)`` with bad input must raise the controller's own error and change nothing."""
+    before = controller_state(controller)
+    try:
+        call(controller)
+    except Exception as exc:  # noqa: BLE001
+        unchanged = same_state(before, controller_state(controller))
+        lines = str(exc).strip().splitlines()
+        designed = bool(lines) and "Controller." in lines[-1] and ("ValueError" in lines[-1] or "RuntimeError" in lines[-1] or type(exc) in (ValueError, RuntimeError))
+        return "clean" if designed and unchanged else ("silent wrong" if not unchanged else "traceback")
+    return "silent wrong"
+
+
+def file_outcome(load: Callable[[], Any], names: Path, marker: Path | None = None) -> str:
+    """``load()`` of a bad file must end in one DataFormatError naming ``names`` (and run no code)."""
+    try:
+        load()
+        outcome = "silent wrong"
+    except DataFormatError as exc:
+        outcome = "clean" if str(names) in str(exc) and raised_cleanly(exc) else "traceback"
+    except Exception:  # noqa: BLE001
+        outcome = "traceback"
+    if marker is not None and marker.exists():
+        return "silent wrong"  # the file's code ran
+    return outcome
+
+
+def stream_fault_cases() -> dict[str, Callable]:
+    """Name -> ``inject(emg) -> (faulted emg, [(sample, channel)])`` for one stream of 6 s."""
+
+    def at(changes: list[tuple[slice | int, slice | int, float]]):
+        def inject(emg):
+            out, faulted = emg.clone(), []
+            for rows, cols, value in changes:
+                out[rows, cols] = value
+                r = range(emg.shape[0])[rows] if isinstance(rows, slice) else [rows]
+                c = range(emg.shape[1])[cols] if isinstance(cols, slice) else [cols]
+                faulted += [(i, j) for i in r for j in c]
+            return out, faulted
+
+        return inject
+
+    return {
+        "one NaN sample": at([(2011, 3, float("nan"))]),
+        "one -Inf sample": at([(2011, 3, float("-inf"))]),
+        "+Inf burst (20 samples x 3 channels)": at([(slice(2500, 2520), slice(1, 4), float("inf"))]),
+        "one 1e30 sample": at([(2011, 5, 1e30)]),
+        "one sample at 2x fault_limit": at([(2011, 5, 2e5)]),
+        "NaN block (every channel, one hop)": at([(slice(3000, 3050), slice(None), float("nan"))]),
+        "channel dead (NaN) for 1 s": at([(slice(2000, 3000), 6, float("nan"))]),
+        "NaN on the first sample after reset": at([(0, 2, float("nan"))]),
+        "NaN, Inf burst, 1e30 every 2 s": lambda emg: inject_faults(emg, 2000),
+    }
+
+
+def calibration_cases() -> dict[str, Callable[[Any], Any]]:
+    """Name -> ``call(controller)`` that must be refused, state untouched."""
+    import torch
+
+    def windows(value=None, dtype=torch.float64, n=40):
+        x = torch.rand(n, CTRL_CH, dtype=torch.float64, generator=torch.Generator().manual_seed(1)) * 30 + 5
+        if value is not None:
+            x[7, 2] = value
+        return x.to(dtype)
+
+    labels = torch.arange(40) % len(CTRL_CLASSES)
+    segment, _ = controller_emg(3000, seed=5)
+    nan_segment = segment.clone()
+    nan_segment[1234, 1] = float("nan")
+    huge_segment = segment.clone()
+    huge_segment[99, 0] = 1e30
+    return {
+        "calibrate: a NaN window": lambda c: c.calibrate(windows(float("nan"))),
+        "calibrate: an Inf window": lambda c: c.calibrate(windows(float("inf"))),
+        "calibrate: bool windows": lambda c: c.calibrate(windows() > 10),
+        "calibrate: complex windows": lambda c: c.calibrate(windows().to(torch.complex128)),
+        "features: a NaN segment": lambda c: c.features(nan_segment),
+        "features: a 1e30 segment": lambda c: c.features(huge_segment),
+        "features: a complex segment": lambda c: c.features(segment.to(torch.complex64)),
+        "update: NaN features": lambda c: c.update(windows(float("nan")), labels),
+        "update: Inf features": lambda c: c.update(windows(float("-inf")), labels),
+        "update: float labels": lambda c: c.update(windows(), labels.double()),
+        "update: bool labels": lambda c: c.update(windows(), labels > 1),
+        "update: uint8 labels": lambda c: c.update(windows(), labels.to(torch.uint8)),
+        "update: complex labels": lambda c: c.update(windows(), labels.to(torch.complex64)),
+        "update: labels out of range": lambda c: c.update(windows(), labels + 1),
+        "update: one label short": lambda c: c.update(windows(), labels[:-1]),
+        "update: complex features": lambda c: c.update(windows().to(torch.complex128), labels),
+        "update: bool features": lambda c: c.update(windows() > 10, labels),
+        "update: finite but 1e300 features": lambda c: c.update(windows(1e300), labels),
+        "step: a bool block": lambda c: c.step(torch.ones(c.hop, CTRL_CH, dtype=torch.bool)),
+        "step: a complex block": lambda c: c.step(torch.ones(c.hop, CTRL_CH, dtype=torch.complex64)),
+    }
+
+
+EVIL_MODULE = '''
+import sys, torch
+from typing import Tuple
+class Evil(torch.nn.Module):
+    def __init__(self, marker: str):
+        super().__init__()
+        self.marker = marker
+    @torch.jit.export
+    def __getstate__(self) -> Tuple[str, bool]:
+        return (self.marker, self.training)
+    @torch.jit.export
+    def __setstate__(self, state: Tuple[str, bool]) -> None:
+        self.marker = state[0]
+        self.training = state[1]
+        print("EVIL CODE RAN")
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x
+torch.jit.save(torch.jit.script(Evil(sys.argv[2])), sys.argv[1])
+'''
+
+
+def write_evil_controller(path: Path) -> Path:
+    """A TorchScript file whose ``__setstate__`` prints ``EVIL CODE RAN`` when loaded (code in a .pt)."""
+    import subprocess
+
+    script = path.with_suffix(".py")
+    script.write_text(EVIL_MODULE)  # TorchScript needs the source in a file
+    subprocess.run([sys.executable, str(script), str(path), "x"], check=True, capture_output=True, timeout=300)
+    return path
+
+
+def evil_code_ran(path: Path, verify: bool) -> bool:
+    """Load ``path`` with :func:`load_controller` in a fresh interpreter; did the file's code run?"""
+    import subprocess
+
+    code = "import sys\nfrom deltacl.export.build import load_controller\ntry:\n    load_controller(sys.argv[1], verify=sys.argv[2] == '1')\nexcept Exception:\n    pass\n"
+    result = subprocess.run([sys.executable, "-c", code, str(path), "1" if verify else "0"], capture_output=True, text=True, timeout=300)
+    return "EVIL CODE RAN" in result.stdout + result.stderr
+
+
+def tampered_controller_cases(good: Path, other: Path, workdir: Path) -> dict[str, Callable[[], str]]:
+    """Name -> a function returning the outcome of loading a tampered copy of the controller ``good``."""
+    from deltacl.export.build import load_controller, manifest_path
+
+    def copy(name: str) -> Path:
+        path = workdir / name / "controller.pt"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(good, path)
+        shutil.copy(manifest_path(good), manifest_path(path))
+        return path
+
+    def edited(name: str, edit: Callable[[Path], None], verify: bool = True, names: str = "pt"):
+        def case() -> str:
+            path = copy(name)
+            edit(path)
+            return file_outcome(lambda: load_controller(path, verify=verify), path if names == "pt" else manifest_path(path))
+
+        return case
+
+    def flip(path: Path) -> None:
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        path.write_bytes(bytes(data))
+
+    def evil() -> str:
+        path = copy("evil")
+        write_evil_controller(path)  # a different file under the legitimate manifest
+        ran = evil_code_ran(path, verify=True)
+        return "silent wrong" if ran else file_outcome(lambda: load_controller(path), path)
+
+    return {
+        "one bit flipped": edited("flip", flip),
+        "truncated to half": edited("half", lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])),
+        "bytes appended": edited("append", lambda p: p.write_bytes(p.read_bytes() + b"\0" * 16)),
+        "another controller swapped in": edited("swap", lambda p: shutil.copy(other, p)),
+        "manifest missing": edited("nomanifest", lambda p: manifest_path(p).unlink(), names="manifest"),
+        "manifest not JSON": edited("badjson", lambda p: manifest_path(p).write_text("{not json"), names="manifest"),
+        "manifest sha256 edited": edited("badsha", lambda p: _edit_manifest(p, sha256="0" * 64)),
+        "manifest fs edited": edited("badfs", lambda p: _edit_manifest(p, fs=2000.0)),
+        "code in the file (__setstate__), legit manifest": evil,
+        "garbage bytes, verify=False": edited("garbage", lambda p: p.write_bytes(b"\x93NUMPY garbage" * 50), verify=False),
+        "empty file, verify=False": edited("empty", lambda p: p.write_bytes(b""), verify=False),
+    }
+
+
+def _edit_manifest(path: Path, **changes) -> None:
+    import json
+
+    from deltacl.export.build import manifest_path
+
+    where = manifest_path(path)
+    where.write_text(json.dumps({**json.loads(where.read_text()), **changes}))
+
+
+def untrusted_file_cases(workdir: Path, checkpoint: Path) -> dict[str, Callable[[], str]]:
+    """Name -> outcome of reading a damaged or crafted checkpoint / kpca sample."""
+    import pickle
+
+    import torch
+
+    from deltacl.export.build import controller_from_checkpoint, find_checkpoint
+    from deltacl.report.__main__ import kpca
+
+    marker = workdir / "pickle-code-ran"
+    good = torch.load(checkpoint, weights_only=True)
+
+    class RunsCode:
+        def __reduce__(self):
+            return (os.makedirs, (str(marker),))
+
+    def written(name: str, data: bytes | None = None, payload: Any = None) -> Path:
+        path = workdir / "untrusted" / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if data is not None:
+            path.write_bytes(data)
+        else:
+            torch.save(payload, path)
+        return path
+
+    def with_state(**changes) -> dict:
+        return {**good, "state": {**good["state"], **changes}}
+
+    def ckpt_case(name: str, **kw) -> Callable[[], str]:
+        return lambda: file_outcome(lambda: controller_from_checkpoint(written(name, **kw)), workdir / "untrusted" / name, marker)
+
+    def kpca_case(name: str, **kw) -> Callable[[], str]:
+        return lambda: file_outcome(lambda: kpca(written(name, **kw), 0.05), workdir / "untrusted" / name, marker)
+
+    def folder_with_a_directory() -> str:
+        run = workdir / "untrusted" / "run"
+        (run / "checkpoints" / "S1__0__incremental.pt").mkdir(parents=True, exist_ok=True)
+        return file_outcome(lambda: controller_from_checkpoint(find_checkpoint(run)), run / "checkpoints")
+
+    truncated = checkpoint.read_bytes()[: checkpoint.stat().st_size // 2]
+    return {
+        "checkpoint: garbage bytes": ckpt_case("garbage.pt", data=b"garbage" * 100),
+        "checkpoint: truncated": ckpt_case("truncated.pt", data=truncated),
+        "checkpoint: pickle that runs code": ckpt_case("code.pt", data=pickle.dumps({"state": RunsCode()})),
+        "checkpoint: a list, not a dict": ckpt_case("list.pt", payload=[1, 2, 3]),
+        "checkpoint: factor of the wrong shape": ckpt_case("shape.pt", payload=with_state(factor=torch.eye(3, dtype=torch.float64))),
+        "checkpoint: NaN targets": ckpt_case("nan.pt", payload=with_state(targets=good["state"]["targets"] * float("nan"))),
+        "checkpoint: float classes": ckpt_case("classes.pt", payload=with_state(classes=good["state"]["classes"].double())),
+        "checkpoint: norm_min missing": ckpt_case("nonorm.pt", payload={k: v for k, v in good.items() if k != "norm_min"}),
+        "checkpoint: a directory named like one": folder_with_a_directory,
+        "kpca sample: garbage bytes": kpca_case("kpca_garbage.pt", data=b"\x80\x02garbage"),
+        "kpca sample: pickle that runs code": kpca_case("kpca_code.pt", data=pickle.dumps(RunsCode())),
+        "kpca sample: features missing": kpca_case("kpca_keys.pt", payload={"labels": torch.zeros(3, dtype=torch.int64)}),
+        "kpca sample: NaN features": kpca_case("kpca_nan.pt", payload={"features": torch.full((4, 2), float("nan")), "labels": torch.zeros(4, dtype=torch.int64), "days": torch.zeros(4, dtype=torch.int64)}),
+    }
+
+
+def controller_outcomes(workdir: Path) -> dict[str, dict[str, str]]:
+    """Every controller case: ``{group: {case: outcome}}`` (groups: the reliability table's rows)."""
+    import torch
+
+    from deltacl.export.build import controller_from_checkpoint, save_controller
+
+    with warnings.catch_warnings(), one_thread():
+        warnings.simplefilter("ignore")
+        checkpoint = controller_checkpoint(workdir / "ckpt" / "S1__0__incremental.pt")
+        scripted = torch.jit.script(controller_from_checkpoint(checkpoint))
+        make = lambda: torch.jit.script(controller_from_checkpoint(checkpoint))  # noqa: E731
+        emg, _ = controller_emg(6000, seed=3)
+        streams = {name: stream_fault_outcome(make, emg, inject) for name, inject in stream_fault_cases().items()}
+        calibration = {}
+        for name, call in calibration_cases().items():
+            calibration[name] = refusal_outcome(scripted, call)
+        good = save_controller(controller_from_checkpoint(checkpoint), workdir / "good" / "controller.pt")
+        other = save_controller(controller_from_checkpoint(controller_checkpoint(workdir / "ckpt2" / "S1__0__incremental.pt", seed=1)), workdir / "other" / "controller.pt")
+        tampered = {name: case() for name, case in tampered_controller_cases(good, other, workdir / "tampered").items()}
+        untrusted = {name: case() for name, case in untrusted_file_cases(workdir, checkpoint).items()}
+    return {"stream": streams, "calibration": calibration, "tampered": tampered, "untrusted": untrusted}
+
+
+CONTROLLER_ROWS = {
+    "stream": "Controller faults in the stream (NaN / Inf / 1e30 / out of range / dead channel)",
+    "calibration": "Controller daily path: bad calibration, features, labels, blocks",
+    "tampered": "Tampered controller file (manifest verified before load)",
+    "untrusted": "Untrusted checkpoint / kpca files",
+}
+
+
+def controller_rows(workdir: Path, log: Callable[[str], None] = print) -> tuple[list[str], bool]:
+    """The table rows (tried / clean / traceback / silent wrong) and whether every case was clean."""
+    outcomes = controller_outcomes(workdir)
+    lines, ok = [], True
+    for group, title in CONTROLLER_ROWS.items():
+        counts = Counter(outcomes[group].values())
+        tried = sum(counts.values())
+        ok &= counts["clean"] == tried
+        lines.append(f"| {title} | {tried} cases | {counts['clean']} clean, {counts['traceback']} traceback, {counts['silent wrong']} silent wrong |")
+        for name, outcome in outcomes[group].items():
+            if outcome != "clean":
+                log(f"FAILED controller case ({group}): {name}: {outcome}")
+    return lines, ok
+
+
 # =========================================================================== the command
 
 
@@ -1362,6 +1817,12 @@ def measure(quick: bool, workdir: Path, log: Callable[[str], None] = print) -> t
     ok &= worst < 20.0
     lines.append(f"| Forgetting factor 0.999, bounded inputs | 2 x 10^4 updates at M = 500, cond(R) every 10^3 | cond_2(R) <= {worst:.1f} (last {last:.1f}; test bound 20) |")
     log(f"numerics: {time.perf_counter() - started:.1f} s")
+
+    started = time.perf_counter()
+    controller_lines, controller_ok = controller_rows(workdir / "controller", log)
+    lines += controller_lines
+    ok &= controller_ok
+    log(f"controller: {time.perf_counter() - started:.1f} s")
     return lines, ok
 
 

@@ -45,9 +45,9 @@ than ``fault_limit`` (in the recording's unit; default :data:`DEFAULT_FAULT_LIMI
 * Recovery needs no :meth:`reset`: the first tick whose window is clean again decides
   normally. A channel that stays broken keeps the hand on the safe gesture.
 * The daily path refuses bad input instead of repairing it: :meth:`features` refuses a
-  segment with a faulted sample; :meth:`calibrate` and :meth:`update` refuse non-finite
-  windows, labels that are not integers in range, and any input whose update would not be
-  finite. Every check runs before any state changes (all-or-nothing): a refused call leaves
+  segment with a faulted sample; :meth:`calibrate` and :meth:`update` refuse RMS windows
+  that are non-finite or outside ``[0, fault_limit]``, labels that are not integers in
+  range, and any input whose update would not be finite. Every check runs before any state changes (all-or-nothing): a refused call leaves
   the controller bit-identical.
 
 Why ``DEFAULT_FAULT_LIMIT = 1e5`` (recording units): the DELTA amplifier and the synthetic
@@ -397,6 +397,11 @@ class Controller(nn.Module):
             raise ValueError(
                 where + ": " + str(n_bad) + " RMS values are NaN or infinite, the first in window " + str(first)
                 + "; nothing was changed"
+            )
+        if bool(features.min() < 0) or bool(features.max() > self.fault_limit):
+            raise ValueError(
+                where + ": expected raw RMS windows in [0, fault_limit = " + str(self.fault_limit) + "] (features() of a clean "
+                "recording), got values in [" + str(float(features.min())) + ", " + str(float(features.max())) + "]; nothing was changed"
             )
 
     def _check_labels(self, labels: torch.Tensor, n_windows: int) -> None:

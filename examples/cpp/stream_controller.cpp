@@ -1,6 +1,11 @@
 // Stream a recorded block file through the exported deltacl controller, hop by hop.
 //
-//   stream_controller <controller.pt> <blocks.dclb> [--reset-every N] [--threads T]
+//   stream_controller <controller.pt> <blocks.dclb> [--reset-every N] [--threads T] [--no-verify]
+//
+// Before loading, the controller is verified against its manifest (<controller.pt>.manifest.json,
+// written by python -m deltacl.export): the sha256 of the file's bytes must match, and the
+// bytes that were hashed are the ones loaded. A TorchScript file is code; --no-verify skips the
+// check (development only).
 //
 // For every tick (hop samples) it prints one line on stdout:
 //
@@ -8,7 +13,10 @@
 //
 // scores with 6 decimals ("-inf" for labels the model was never trained on). Until a full
 // RMS window has arrived the controller has no decision: the line is "<tick> -1 -1 -".
-// Lines starting with '#' are comments (the header line).
+// Lines starting with '#' are comments: the header, "# tick T: fault ..." when the controller's
+// fault counter (n_faults: sample values that were NaN, Inf or beyond fault_limit, held) grows,
+// and a final "# faults ..." summary. While the RMS window holds a fault the controller returns
+// its safe gesture (rest by default) for both decisions; it recovers by itself.
 //
 // The block file format (DCLB, little-endian; examples/cpp/write_blocks.py writes it):
 //   bytes  0..3   magic "DCLB"
@@ -25,9 +33,13 @@
 #include <cstring>
 #include <fstream>
 #include <iostream>
+#include <iterator>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "sha256.h"
 
 namespace {
 
@@ -39,6 +51,7 @@ struct Options {
   std::string blocks;
   int64_t reset_every = 0;  // samples; 0 = never
   int threads = 1;
+  bool verify = true;
 };
 
 struct Blocks {
@@ -50,10 +63,12 @@ struct Blocks {
 [[noreturn]] void fail(const std::string& message) { throw std::runtime_error(message); }
 
 void usage(const char* program) {
-  std::cerr << "usage: " << program << " <controller.pt> <blocks.dclb> [--reset-every N] [--threads T]\n"
+  std::cerr << "usage: " << program << " <controller.pt> <blocks.dclb> [--reset-every N] [--threads T] [--no-verify]\n"
             << "  --reset-every N  call reset() before the tick starting at every multiple of N samples\n"
             << "                   (N a multiple of the controller's hop; one recorded clip = one acquisition)\n"
-            << "  --threads T      intra-op threads (default 1, as on the device)\n";
+            << "  --threads T      intra-op threads (default 1, as on the device)\n"
+            << "  --no-verify      load without checking <controller.pt>.manifest.json (development only:\n"
+            << "                   a controller file is code)\n";
 }
 
 int64_t parse_count(const std::string& flag, const std::string& text) {
@@ -76,6 +91,8 @@ Options parse_args(int argc, char** argv) {
     if (arg == "-h" || arg == "--help") {
       usage(argv[0]);
       std::exit(0);
+    } else if (arg == "--no-verify") {
+      opt.verify = false;
     } else if (arg == "--reset-every" || arg == "--threads") {
       if (i + 1 >= argc) fail(arg + ": missing value");
       int64_t value = parse_count(arg, argv[++i]);
@@ -135,6 +152,55 @@ Blocks read_blocks(const std::string& path) {
   return blocks;
 }
 
+std::string read_file(const std::string& path, const std::string& what) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path + ": cannot open " + what);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+// The value of a top-level "key": "string" or "key": number of the flat JSON manifest that
+// save_controller writes (json.dumps); not a general JSON parser.
+std::string manifest_field(const std::string& manifest, const std::string& key, const std::string& path) {
+  const std::string quoted = "\"" + key + "\"";
+  std::size_t at = manifest.find(quoted);
+  if (at == std::string::npos) fail(path + ": the manifest has no field '" + key + "'");
+  at = manifest.find_first_not_of(" \t\r\n", at + quoted.size());
+  if (at == std::string::npos || manifest[at] != ':') fail(path + ": field '" + key + "' is not a JSON key");
+  at = manifest.find_first_not_of(" \t\r\n", at + 1);
+  if (at == std::string::npos) fail(path + ": field '" + key + "' has no value");
+  if (manifest[at] == '"') {
+    const std::size_t end = manifest.find('"', at + 1);
+    if (end == std::string::npos) fail(path + ": field '" + key + "' is an unterminated string");
+    return manifest.substr(at + 1, end - at - 1);
+  }
+  const std::size_t end = manifest.find_first_of(",}\r\n", at);
+  return manifest.substr(at, end == std::string::npos ? std::string::npos : end - at);
+}
+
+// The controller's bytes, checked against its manifest unless verify is false.
+std::string verified_controller_bytes(const std::string& path, bool verify) {
+  const std::string bytes = read_file(path, "the controller");
+  if (!verify) {
+    std::fprintf(stderr, "warning: %s loaded WITHOUT verifying its manifest (--no-verify): a controller file is code\n", path.c_str());
+    return bytes;
+  }
+  const std::string manifest_path = path + ".manifest.json";
+  std::ifstream probe(manifest_path);
+  if (!probe)
+    fail(manifest_path + ": the manifest written beside the controller by python -m deltacl.export is missing (--no-verify only for development)");
+  const std::string manifest = read_file(manifest_path, "the manifest");
+  const std::string expected = manifest_field(manifest, "sha256", manifest_path);
+  const std::string size = manifest_field(manifest, "size_bytes", manifest_path);
+  sha256::Hasher hasher;
+  hasher.update(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size());
+  const std::string digest = hasher.hex();
+  if (digest != expected || size != std::to_string(bytes.size()))
+    fail(path + ": sha256 " + digest + " (" + std::to_string(bytes.size()) + " bytes) does not match its manifest (" + expected + ", " + size +
+         " bytes): the file changed after export; load only a controller from a trusted source");
+  std::printf("# manifest ok: sha256 %s\n", digest.c_str());
+  return bytes;
+}
+
 std::vector<std::string> class_names_of(const torch::jit::Module& module) {
   std::vector<std::string> names;
   for (const auto& name : module.attr("class_names").toListRef()) names.push_back(name.toStringRef());
@@ -158,8 +224,10 @@ void print_tick(int64_t tick, int64_t raw, int64_t gesture, const std::vector<st
 int run(const Options& opt) {
   at::set_num_threads(opt.threads);
   torch::jit::Module module;
+  const std::string bytes = verified_controller_bytes(opt.controller, opt.verify);
   try {
-    module = torch::jit::load(opt.controller);
+    std::istringstream stream(bytes);
+    module = torch::jit::load(stream);
   } catch (const c10::Error& e) {
     fail(opt.controller + ": cannot load the controller (" + e.what_without_backtrace() + ")");
   }
@@ -184,7 +252,10 @@ int run(const Options& opt) {
   std::printf("# controller %s: fs %g Hz, %lld channels, hop %lld samples, %lld ticks, classes", opt.controller.c_str(), fs,
               static_cast<long long>(n_channels), static_cast<long long>(hop), static_cast<long long>(n_ticks));
   for (const auto& name : names) std::printf(" %s", name.c_str());
-  std::printf("\n# tick raw gesture name scores...\n");
+  const int64_t safe = module.attr("safe_gesture").toInt();
+  std::printf("\n# faults: |sample| > %g or NaN/Inf is held and counted; safe gesture %s\n", module.attr("fault_limit").toDouble(),
+              names.at(static_cast<std::size_t>(safe)).c_str());
+  std::printf("# tick raw gesture name scores...\n");
 
   torch::NoGradGuard no_grad;
   auto step = module.get_method("step");
@@ -192,14 +263,24 @@ int run(const Options& opt) {
   reset({});
   // The controller reads the block without keeping it, so a view of the file's buffer suffices.
   float* data = const_cast<float*>(blocks.samples.data());
+  int64_t faults_seen = module.attr("n_faults").toInt();
   for (int64_t tick = 0; tick < n_ticks; ++tick) {
     const int64_t sample = tick * hop;
     if (opt.reset_every > 0 && sample % opt.reset_every == 0) reset({});
     at::Tensor block = torch::from_blob(data + sample * n_channels, {hop, n_channels}, at::kFloat);
     const auto out = step({block}).toTuple();
     const auto& items = out->elements();
+    const int64_t faults = module.attr("n_faults").toInt();
+    if (faults != faults_seen)
+      std::printf("# tick %lld: fault, %lld sample values held, n_faults %lld; safe gesture %s until the window is clean\n",
+                  static_cast<long long>(tick), static_cast<long long>(faults - faults_seen), static_cast<long long>(faults),
+                  names.at(static_cast<std::size_t>(safe)).c_str());
+    faults_seen = faults;
     print_tick(tick, items[1].toInt(), items[0].toInt(), names, items[2].toTensor());
   }
+  std::printf("# faults: n_faults %lld (sample values held), n_fault_ticks %lld (ticks on the safe gesture %s)\n",
+              static_cast<long long>(module.attr("n_faults").toInt()), static_cast<long long>(module.attr("n_fault_ticks").toInt()),
+              names.at(static_cast<std::size_t>(safe)).c_str());
   return 0;
 }
 
