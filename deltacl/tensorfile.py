@@ -17,6 +17,7 @@ Example:
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +36,9 @@ def load_tensors(path: str | Path, what: str) -> Any:
     if not path.is_file():
         raise DataFormatError(path, "file", what, "no such file")
     try:
-        return torch.load(path, weights_only=True, map_location="cpu")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's notes on odd pickle protocols: the file is refused or fine either way
+            return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as exc:  # noqa: BLE001 - unpickling fails in many types; all mean "not this format"
         text = str(exc).strip()
         reason = text.splitlines()[0][:200] if text else ""

@@ -210,6 +210,7 @@ def controller_from_checkpoint(
     fs = float(ckpt["fs"])
     window, hop = chain.window_samples(fs)
     class_names = list(ckpt["class_names"])
+    safe = safe_label(safe_gesture, class_names)
     try:
         return Controller(
             sos=chain.sos(fs, float(ckpt["powerline"])),
@@ -231,7 +232,7 @@ def controller_from_checkpoint(
             version=deltacl.__version__,
             dtype=dtype,
             fault_limit=float(fault_limit),
-            safe_gesture=safe_label(safe_gesture, class_names),
+            safe_gesture=safe,
             fit_intercept=fit_intercept_of(path, state),
         )
     except ValueError as exc:  # settings that only the checkpoint makes impossible (e.g. window % hop)

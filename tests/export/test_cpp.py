@@ -7,6 +7,7 @@ and voted decision must be identical and the printed scores within 1e-5.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import shutil
@@ -19,7 +20,7 @@ import pytest
 import torch
 
 from deltacl.data.synthetic import SyntheticDelta
-from deltacl.export.build import controller_from_checkpoint, save_controller
+from deltacl.export.build import controller_from_checkpoint, manifest_path, save_controller
 from deltacl.learners import RFRLSC
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.runner import StudyConfig, run_study
@@ -103,6 +104,12 @@ def exported(tmp_path_factory):
     assert clip % controller.hop == 0
     blocks = blocks_io.write_blocks(root / "day.dclb", day.emg.numpy())
     return path, blocks, clip, controller.window // controller.hop
+
+
+def _faults_line(stdout: str) -> tuple[int, int]:
+    """``(n_faults, n_fault_ticks)`` from the final ``# faults: ...`` comment."""
+    line = [l for l in stdout.splitlines() if l.startswith("# faults: n_faults")][-1].split()
+    return int(line[3]), int(line[8])
 
 
 def parse_ticks(stdout: str) -> list[tuple[int, int, int, str, list[float]]]:
@@ -193,3 +200,60 @@ def test_block_file_round_trip_and_layout(tmp_path):
     assert np.array_equal(blocks_io.read_blocks(path), samples.astype(np.float32))
     with pytest.raises(ValueError, match="n_samples, n_channels"):
         blocks_io.write_blocks(tmp_path / "y.dclb", np.zeros(5))
+
+
+@needs_cpp
+def test_cpp_faulty_stream_holds_counts_and_falls_back_to_rest_like_python(binary, exported, tmp_path):
+    """NaN / Inf burst / 1e30 every 2 s: C++ == Python on every tick, the counter printed, rest while faulted."""
+    path, blocks, clip, ticks_per_window = exported
+    samples, faulted = blocks_io.inject_faults(blocks_io.read_blocks(blocks), every=2000)
+    faulty = blocks_io.write_blocks(tmp_path / "faulty.dclb", samples, allow_faults=True)
+    result = _run([str(binary), str(path), str(faulty)])
+    assert result.returncode == 0, result.stderr
+    rows = parse_ticks(result.stdout)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        expected = stream_python(path, blocks_io.read_blocks(faulty), reset_every=10**12)
+    finally:
+        torch.set_num_threads(threads)
+    assert [(r[1], r[2]) for r in rows] == [(raw, gesture) for raw, gesture, _ in expected]
+    worst = max(float(np.abs(np.array(r[4]) - s.double().numpy()).max()) for r, (_, _, s) in zip(rows, expected) if r[1] >= 0)
+    assert worst < 1e-5
+    hop = 50
+    window_ticks = {s // hop + k for s, _ in faulted for k in range(ticks_per_window)}
+    assert all(rows[t][1] == rows[t][2] == 0 and rows[t][3] == "rest" for t in window_ticks if t < len(rows))
+    assert all(np.isfinite(r[4]).all() for r in rows if r[1] >= 0)
+    assert _faults_line(result.stdout) == (len(faulted), len(window_ticks))
+    assert sum(l.startswith("# tick ") and ": fault," in l for l in result.stdout.splitlines()) == len({s // hop for s, _ in faulted})
+
+
+@needs_cpp
+def test_cpp_verifies_the_manifest_before_loading(binary, exported, tmp_path):
+    path, blocks, _, _ = exported
+    ok = _run([str(binary), str(path), str(blocks)])
+    assert ok.returncode == 0 and f"# manifest ok: sha256 {hashlib.sha256(path.read_bytes()).hexdigest()}" in ok.stdout  # the C++ sha256 == hashlib
+    tampered = tmp_path / "controller.pt"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3] ^= 0x10
+    tampered.write_bytes(bytes(data))
+    manifest_path(tampered).write_bytes(manifest_path(path).read_bytes())
+    result = _run([str(binary), str(tampered), str(blocks)])
+    assert result.returncode != 0 and "does not match its manifest" in result.stderr and result.stdout == ""
+    manifest_path(tampered).unlink()
+    result = _run([str(binary), str(tampered), str(blocks)])
+    assert result.returncode != 0 and "manifest.json: the manifest written beside the controller" in result.stderr and "is missing" in result.stderr
+    tampered.write_bytes(path.read_bytes())  # the genuine bytes, no manifest: only with --no-verify
+    result = _run([str(binary), str(tampered), str(blocks), "--no-verify"])
+    assert result.returncode == 0 and "WITHOUT verifying its manifest" in result.stderr
+    assert parse_ticks(result.stdout) == parse_ticks(ok.stdout)
+
+
+def test_fault_injection_for_the_block_file(tmp_path):
+    samples, faulted = blocks_io.inject_faults(np.ones((1200, 6)), every=600, burst=5)
+    assert len(faulted) == 2 * (1 + 15 + 1)
+    assert np.isnan(samples[100, 0]) and np.isinf(samples[300:305, 1:4]).all() and samples[500, 4] == np.float32(1e30)
+    with pytest.raises(ValueError, match="finite"):
+        blocks_io.write_blocks(tmp_path / "x.dclb", samples)
+    back = blocks_io.read_blocks(blocks_io.write_blocks(tmp_path / "x.dclb", samples, allow_faults=True))
+    assert np.array_equal(back, samples, equal_nan=True)
