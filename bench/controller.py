@@ -263,6 +263,36 @@ def tick_rows(latencies: dict[str, np.ndarray], cpu: dict[str, np.ndarray]) -> l
     return rows
 
 
+def faulty_blocks(blocks: Sequence[torch.Tensor], every: int = 100) -> tuple[list[torch.Tensor], list[int]]:
+    """Copies of ``blocks`` with a fault every ``every`` ticks, in turn a NaN sample, a 10-sample
+    burst of +Inf on 3 channels and one 1e30 sample; returns them and the faulted tick indices."""
+    out, faulted = [b.clone() for b in blocks], []
+    for k, tick in enumerate(range(every // 2, len(out), every)):
+        kind = k % 3
+        if kind == 0:
+            out[tick][17, 3] = float("nan")
+        elif kind == 1:
+            out[tick][40:50, 1:4] = float("inf")
+        else:
+            out[tick][63, 5] = 1e30
+        faulted.append(tick)
+    return out, faulted
+
+
+def fault_rows(scripted, blocks: Sequence[torch.Tensor], warmup: int, clean_wall: np.ndarray) -> list[Row]:
+    """The same stream with faults (fault policy: held, counted, safe gesture): tick times."""
+    faulty, faulted = faulty_blocks(blocks)
+    scripted.reset()
+    wall, _, _ = tick_latencies(scripted.step, faulty, warmup)
+    on_fault = np.array([wall[t - warmup] for t in faulted if t >= warmup])
+    _, clean99 = percentiles_us(clean_wall)
+    _, faulty99 = percentiles_us(wall)
+    return [
+        Row(f"tick p99, scripted, stream with a fault every 100 ticks ({len(on_fault)} faulted)", faulty99, "us"),
+        Row("tick max of the faulted ticks (held samples)", float(on_fault.max()) / 1e3, "us", 2 * clean99, ratio=f"{on_fault.max() / 1e3 / clean99:.2f} x clean p99"),
+    ]
+
+
 def update_rows(scripted, eager: Controller, features: torch.Tensor, labels: torch.Tensor, recording: torch.Tensor, repeats: int) -> list[Row]:
     """The daily update (the target), its eager twin, and the whole daily calibration path."""
     with torch.no_grad():
@@ -311,6 +341,8 @@ def run_benchmark(n_features: int = 500, ticks: int = 2000, warmup: int = 200, r
         for name, pipeline in (("scripted", scripted), ("eager", eager), ("reference", reference)):
             latencies[name], cpu[name], decisions[name] = tick_latencies(pipeline.step, blocks, warmup)
     rows = tick_rows(latencies, cpu)
+    with torch.no_grad():
+        rows += fault_rows(scripted, blocks, warmup, latencies["scripted"])
     recording = calibration_recording(eager.window, eager.hop, seed + 1)
     rows += update_rows(scripted, eager, cal_features, cal_labels, recording, repeats) + footprint
     facts = {

@@ -217,8 +217,9 @@ class Controller(nn.Module):
         if block.dtype == torch.bool or block.is_complex():
             raise ValueError("Controller.step: expected real samples (a float or integer block), got " + _dtype_name(block))
         x = block.to(self.norm_min.dtype)
-        # NaN propagates through amax, so this one comparison also catches NaN and Inf
-        if not bool(x.abs().amax() <= self.fault_limit):
+        # NaN propagates through aminmax, so this one reduction also catches NaN and Inf
+        lowest, highest = torch.aminmax(x)
+        if not (float(highest) <= self.fault_limit and float(lowest) >= -self.fault_limit):
             x = self._hold_faults(x)
         self.held.copy_(x[-1])
         if not self.started:
@@ -265,7 +266,9 @@ class Controller(nn.Module):
         z = (rms - self.norm_min) * self.norm_scale
         if self.use_rff:
             z = torch.cos(torch.addmm(self.phase, z, self.omega)) * self.rff_scale
-        scores = torch.addmm(self.bias, z, self.weights)
+        scores = z @ self.weights
+        if self.fit_intercept:
+            scores = scores + self.bias
         return scores.masked_fill(~self.seen, float("-inf"))
 
     def _clear_votes(self) -> None:
