@@ -26,6 +26,7 @@ from torch import nn
 
 from deltacl.baselines._common import F64, check_state, columns, decode_json, encode_json
 from deltacl.learners.base import Learner, merge_classes
+from deltacl.learners.hyperparameters import integer
 
 
 class KNNModule(nn.Module):
@@ -84,12 +85,15 @@ class KNN(Learner):
 
     def __init__(self, k: int = 1) -> None:
         super().__init__()
-        if int(k) != k or k < 1:
-            raise ValueError(f"KNN: k must be an integer >= 1, got {k}")
-        self.k = int(k)
+        self.k = integer("KNN", "k", k)
         self.reference: torch.Tensor | None = None  # (r, d) float64
         self.labels: torch.Tensor | None = None  # (r,) int64 labels
         self._module: KNNModule | None = None
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int) -> int:
+        """The float64 reference set, and the distance matrix of a test split (~4x the
+        calibration windows: 8 test against 2 calibration repetitions)."""
+        return 8 * n_train * n_inputs + 8 * (4 * n_train) * n_train
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "KNN":
         x, y = self._check_fit_xy(x, y)

@@ -32,6 +32,7 @@ from torch import nn
 
 from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows
 from deltacl.learners.base import Learner, merge_classes
+from deltacl.learners.hyperparameters import in_interval
 
 Stats = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # counts (c,), means (c, d), scatter (d, d)
 
@@ -67,11 +68,13 @@ class LDA(Learner):
 
     def __init__(self, shrinkage: float = 0.0) -> None:
         super().__init__()
-        if not 0.0 <= shrinkage <= 1.0:
-            raise ValueError(f"LDA: shrinkage must be in [0, 1], got {shrinkage}")
-        self.shrinkage = float(shrinkage)
+        self.shrinkage = in_interval("LDA", "shrinkage", shrinkage, 0.0, 1.0)
         self.stats: Stats | None = None
         self._module: AffineScorer | None = None
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int) -> int:
+        """A float64 copy of the data and a few ``(d, d)`` scatter matrices."""
+        return 8 * (2 * n_train * n_inputs + 4 * n_inputs * n_inputs)
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "LDA":
         x, y = self._check_fit_xy(x, y)

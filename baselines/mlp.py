@@ -34,6 +34,7 @@ from torch.nn import functional as F
 
 from deltacl.baselines._common import check_state, columns, decode_json, encode_json, grow_rows
 from deltacl.learners.base import Learner, merge_classes
+from deltacl.learners.hyperparameters import in_interval, integer, non_negative, positive
 
 F32 = torch.float32
 
@@ -111,20 +112,12 @@ class MLP(Learner):
         seed: int = 0,
     ) -> None:
         super().__init__()
-        for key, value in {"hidden_layers": hidden_layers, "units": units, "batch_size": batch_size, "max_epochs": max_epochs, "patience": patience}.items():
-            if int(value) != value or value < 1:
-                raise ValueError(f"MLP: {key} must be an integer >= 1, got {value}")
-        if int(update_epochs) != update_epochs or update_epochs < 0:
-            raise ValueError(f"MLP: update_epochs must be an integer >= 0, got {update_epochs}")
-        if not 0.0 <= validation_fraction < 1.0:
-            raise ValueError(f"MLP: validation_fraction must be in [0, 1), got {validation_fraction}")
-        if not lr > 0 or weight_decay < 0 or min_delta < 0:
-            raise ValueError(f"MLP: need lr > 0, weight_decay >= 0, min_delta >= 0; got {lr}, {weight_decay}, {min_delta}")
-        self.hidden_layers, self.units = int(hidden_layers), int(units)
-        self.lr, self.weight_decay = float(lr), float(weight_decay)
-        self.batch_size, self.max_epochs = int(batch_size), int(max_epochs)
-        self.validation_fraction, self.patience, self.min_delta = float(validation_fraction), int(patience), float(min_delta)
-        self.update_epochs, self.seed = int(update_epochs), int(seed)
+        self.hidden_layers, self.units = integer("MLP", "hidden_layers", hidden_layers), integer("MLP", "units", units)
+        self.lr, self.weight_decay = positive("MLP", "lr", lr), non_negative("MLP", "weight_decay", weight_decay)
+        self.batch_size, self.max_epochs = integer("MLP", "batch_size", batch_size), integer("MLP", "max_epochs", max_epochs)
+        self.validation_fraction = in_interval("MLP", "validation_fraction", validation_fraction, 0.0, 1.0, closed_high=False)
+        self.patience, self.min_delta = integer("MLP", "patience", patience), non_negative("MLP", "min_delta", min_delta)
+        self.update_epochs, self.seed = integer("MLP", "update_epochs", update_epochs, minimum=0), integer("MLP", "seed", seed, minimum=0)
         self.net: MLPNet | None = None
         self.n_updates = 0
         self.epochs_run = 0  # epochs of the last fit (best epoch kept)
@@ -135,6 +128,16 @@ class MLP(Learner):
         return int(params.get("hidden_layers", 1)), int(params.get("units", 100))
 
     # -- training ---------------------------------------------------------------------
+    memory_key = "units"
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int, n_classes: int = 7) -> int:
+        """Weights x 5 (parameters, gradients, two Adam moments, the best epoch's copy), the
+        activations of the whole training set (validation and prediction run in one batch)
+        and a float64 copy of the data."""
+        widths = [n_inputs] + [self.units] * self.hidden_layers + [n_classes]
+        weights = sum((a + 1) * b for a, b in zip(widths, widths[1:]))
+        return 4 * (5 * weights + n_train * sum(widths)) + 8 * n_train * n_inputs
+
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "MLP":
         x, y = self._check_fit_xy(x, y)
         classes, _ = merge_classes(None, y)

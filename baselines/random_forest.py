@@ -31,7 +31,12 @@ import torch
 from torch import nn
 
 from deltacl.baselines._common import F64, check_state, decode_json, encode_json
+from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
+from deltacl.learners.hyperparameters import finite_number, integer, optional_integer
+
+#: split criteria of scikit-learn's RandomForestClassifier
+CRITERIA = ("gini", "entropy", "log_loss")
 
 TreeArrays = dict[str, torch.Tensor]  # children (T, N, 2), feature (T, N), threshold (T, N), value (T, N, c), depth ()
 
@@ -104,6 +109,21 @@ def plain(value: Any) -> Any:
     return float(value)
 
 
+def check_max_features(value: Any) -> Any:
+    """scikit-learn's choices: ``"sqrt"``, ``"log2"``, ``None``, an integer >= 1 or a fraction in (0, 1]."""
+    if value in ("sqrt", "log2", None):
+        return value
+    expected = "'sqrt', 'log2', null, an integer >= 1 or a fraction in (0, 1] (RandomForest)"
+    if isinstance(value, str):
+        raise ConfigError("learner.max_features", expected, value)
+    if isinstance(value, numbers.Integral):
+        return integer("RandomForest", "max_features", value)
+    number = finite_number("RandomForest", "max_features", value, expected)
+    if not 0.0 < number <= 1.0:
+        raise ConfigError("learner.max_features", expected, value)
+    return number
+
+
 class RandomForest(Learner):
     """Random forest of ``n_trees`` CART trees (scikit-learn's ``RandomForestClassifier``).
 
@@ -130,15 +150,15 @@ class RandomForest(Learner):
         seed: int = 0,
     ) -> None:
         super().__init__()
-        if int(n_trees) != n_trees or n_trees < 1:
-            raise ValueError(f"RandomForest: n_trees must be an integer >= 1, got {n_trees}")
-        self.n_trees = int(n_trees)
-        self.max_depth = None if max_depth is None else int(max_depth)
-        self.min_samples_leaf = int(min_samples_leaf)
-        self.max_features = plain(max_features)
+        self.n_trees = integer("RandomForest", "n_trees", n_trees)
+        self.max_depth = optional_integer("RandomForest", "max_depth", max_depth)
+        self.min_samples_leaf = integer("RandomForest", "min_samples_leaf", min_samples_leaf)
+        self.max_features = check_max_features(plain(max_features))
         self.bootstrap = bool(bootstrap)
+        if criterion not in CRITERIA:
+            raise ConfigError("learner.criterion", f"one of {list(CRITERIA)} (RandomForest)", criterion)
         self.criterion = str(criterion)
-        self.seed = int(seed)
+        self.seed = integer("RandomForest", "seed", seed, minimum=0)
         self.x: torch.Tensor | None = None  # (n, d) float64, everything seen
         self.y: torch.Tensor | None = None  # (n,)
         self.trees: TreeArrays | None = None
@@ -160,6 +180,13 @@ class RandomForest(Learner):
             random_state=self.seed,
             n_jobs=1,
         )
+
+    memory_key = "n_trees"
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int, n_classes: int = 7) -> int:
+        """Everything seen (float64, kept for the re-training), scikit-learn's float32 copy, and
+        the trees: at most ``2 n`` nodes each, ~64 bytes per node plus ``c`` float64 values."""
+        return 12 * n_train * n_inputs + self.n_trees * 2 * n_train * (64 + 8 * n_classes)
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RandomForest":
         x, y = self._check_fit_xy(x, y)

@@ -45,7 +45,9 @@ import torch
 from torch import nn
 
 from deltacl.baselines._common import F64, AffineScorer, check_state, columns, decode_json, encode_json, grow_rows
+from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes
+from deltacl.learners.hyperparameters import integer, optional_integer, positive
 from deltacl.learners.random_features import RandomFourierFeatures
 
 ARMIJO, HALVINGS = 1e-4, 50
@@ -145,15 +147,13 @@ class RFSVM(Learner):
         anchor: str = "previous",
     ) -> None:
         super().__init__()
-        if not C > 0 or not gamma > 0 or not intercept_scaling > 0:
-            raise ValueError(f"RFSVM: C, gamma and intercept_scaling must be > 0, got C={C}, gamma={gamma}, intercept_scaling={intercept_scaling}")
-        if int(n_features) != n_features or n_features < 1:
-            raise ValueError(f"RFSVM: n_features (M) must be an integer >= 1, got {n_features}")
+        self.C, self.gamma = positive("RFSVM", "C", C), positive("RFSVM", "gamma", gamma)
+        self.n_random, self.seed = integer("RFSVM", "n_features", n_features), integer("RFSVM", "seed", seed, minimum=0)
+        self.intercept_scaling = positive("RFSVM", "intercept_scaling", intercept_scaling)
+        self.max_iter, self.tol = integer("RFSVM", "max_iter", max_iter), positive("RFSVM", "tol", tol)
+        self.update_max_iter = optional_integer("RFSVM", "update_max_iter", update_max_iter)
         if anchor not in ("zero", "previous"):
-            raise ValueError(f"RFSVM: anchor must be 'zero' or 'previous', got {anchor!r}")
-        self.C, self.gamma, self.n_random, self.seed = float(C), float(gamma), int(n_features), int(seed)
-        self.intercept_scaling, self.max_iter, self.tol = float(intercept_scaling), int(max_iter), float(tol)
-        self.update_max_iter = None if update_max_iter is None else int(update_max_iter)
+            raise ConfigError("learner.anchor", "'zero' or 'previous' (RFSVM)", anchor)
         self.anchor = anchor
         self.feature_map: RandomFourierFeatures | None = None
         self.weights: torch.Tensor | None = None  # (M + 1, c): the last row times s is the intercept
@@ -165,6 +165,16 @@ class RFSVM(Learner):
         """``z = [phi(x), s]``: ``(n, d) -> (n, M + 1)`` float64."""
         phi = self.feature_map(x.to(F64))
         return torch.cat([phi, torch.full((phi.shape[0], 1), self.intercept_scaling, dtype=F64)], dim=1)
+
+    memory_key = "n_features"
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int, n_classes: int = 7) -> int:
+        """``Omega (d, M)``, ``Z (n, M + 1)`` and the per-class Newton systems of
+        :func:`newton_direction`: ``c`` copies of ``Z_A`` plus ``(p, p)`` Hessians when
+        ``p <= n``, else ``c`` ``(n, n)`` Woodbury systems; all float64."""
+        p, n = self.n_random + 1, n_train
+        newton = n_classes * (n * p + p * p) if p <= n else n_classes * n * n + n * n
+        return 8 * (n_inputs * self.n_random + 2 * n * p + newton + 4 * p * n_classes)
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RFSVM":
         x, y = self._check_fit_xy(x, y)

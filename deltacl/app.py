@@ -3,11 +3,15 @@
 Config groups (``conf/``): ``dataset``, ``preprocessing``, ``learner``, ``selection``,
 ``logger``, and ``scenario`` (not in the defaults: add it with ``+scenario=days``).
 Everything is instantiated and checked before any data is read, so a bad setting fails in
-a second with the key at fault.
+a second with the key at fault: every component's values, the export settings, the learner's
+estimated memory, and the run folder itself (free of another process, writable, and holding no
+results of other settings: see :mod:`deltacl.scenarios.run_folder`).
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -40,9 +44,10 @@ def available(group: str) -> list[str]:
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Instantiate, validate and run the configured study; returns the summary."""
-    from deltacl.loggers.tensorboard import TensorBoardLogger
-    from deltacl.report.table import per_day_table
-    from deltacl.scenarios.runner import StudyConfig, run_study
+    from deltacl.export.settings import check_export_settings
+    from deltacl.learners import RLSC
+    from deltacl.learners.memory import check_memory
+    from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_fingerprint
     from deltacl.signal.normalize import NORM_SOURCES
 
     if "scenario" not in cfg or cfg.scenario is None:
@@ -57,19 +62,36 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if cfg.export.enabled and not cfg.checkpoints:
         raise ConfigError("export.enabled", "checkpoints=true (the controller is built from the stream checkpoints)", True)
     scenario = build("scenario", cfg.scenario)
+    if cfg.export.enabled:
+        check_export_settings(cfg.export.setting, cfg.export.n_vote, cfg.export.dtype, scenario.settings)
     chain = build("preprocessing.chain", cfg.preprocessing.chain)
     make_learner = lambda **params: instantiate(cfg.learner, **params)  # noqa: E731 - a fresh learner per stream
     selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
-    learner_name = build("learner", cfg.learner).name  # constructing one validates its hyperparameters
+    learner = build("learner", cfg.learner)  # constructing one validates its hyperparameters
+    learner_name = learner.name
+    if cfg.export.enabled and not isinstance(learner, RLSC):
+        raise ConfigError("export.enabled", "an RLSC-family learner (learner=rlsc or rf_rlsc: the controller updates on the device)", learner_name)
+    check_memory(learner, *expected_sizes(cfg, scenario))  # again with the data's sizes in run_study
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.filter_for(float(fs), float(powerline))  # raises on impossible band edges
         chain.window_samples(float(fs))
-    dataset = build("dataset", cfg.dataset)
-    if fs is None or powerline is None:  # read from the data (the folder format): check before any filtering
-        chain.filter_for(float(dataset.fs), float(dataset.powerline))
-        chain.window_samples(float(dataset.fs))
-    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    with RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
+        check_fingerprint(run_dir, OmegaConf.to_container(cfg, resolve=True))
+        dataset = build("dataset", cfg.dataset)
+        if fs is None or powerline is None:  # read from the data (the folder format): check before any filtering
+            chain.filter_for(float(dataset.fs), float(dataset.powerline))
+            chain.window_samples(float(dataset.fs))
+        atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+        return _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_name, norm_source)
+
+
+def _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_name, norm_source) -> dict:
+    """The study itself, once everything is checked and the run folder is this process's."""
+    from deltacl.loggers.tensorboard import TensorBoardLogger
+    from deltacl.report.table import per_day_table
+    from deltacl.scenarios.runner import StudyConfig, run_study
+
     logger = TensorBoardLogger(run_dir, enabled=bool(cfg.logger.enabled))
     try:
         summary = run_study(
@@ -111,6 +133,25 @@ def build(group: str, node: DictConfig):
         raise
 
 
+def expected_sizes(cfg: DictConfig, scenario) -> tuple[int, int]:
+    """``(n_inputs, n_train)`` the learner will see, from the config before any data: the
+    channels (one RMS feature each) and the calibration windows of every day (``joint``
+    re-fits on all of them). Keys a dataset config does not give take DELTA's values
+    (64 channels, 7 classes, 6 days, 2 s repetitions); run_study checks again with the
+    data's own sizes."""
+    data, chain = cfg.dataset, cfg.preprocessing.chain
+
+    def number(key: str, default: float) -> float:
+        value = data.get(key)
+        return value if isinstance(value, (int, float)) and not isinstance(value, bool) else default
+
+    repetition_ms = 1000.0 * float(number("repetition_s", 2.0))
+    window_ms, hop_ms = float(chain.get("window_ms", 200.0)), float(chain.get("hop_ms", 50.0))
+    per_repetition = max(1, math.floor((repetition_ms - window_ms) / hop_ms) + 1) if hop_ms > 0 else 1
+    n_train = int(number("n_classes", 7)) * scenario.calibration_repetitions * per_repetition * int(number("n_days", 6))
+    return int(number("n_channels", 64)), n_train
+
+
 def check_scenario_against_dataset(cfg: DictConfig) -> None:
     """Scenario values that no data can satisfy, caught before the data are read or generated."""
     from deltacl.scenarios.days import SETTINGS
@@ -125,6 +166,13 @@ def check_scenario_against_dataset(cfg: DictConfig) -> None:
             f"fewer than dataset.n_repetitions = {repetitions} (each class needs {calibration} calibration and at least one test repetition)",
             calibration,
         )
+    orders, n_days = cfg.scenario.get("orders"), cfg.dataset.get("n_days")
+    if orders is not None and not isinstance(orders, str) and isinstance(n_days, int):
+        from deltacl.scenarios.days import explicit_orders
+
+        for order in explicit_orders(orders):
+            if len(order) != n_days:
+                raise ConfigError("scenario.orders", f"permutations of the dataset.n_days = {n_days} days 0..{n_days - 1}", list(order))
 
 
 def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
@@ -155,6 +203,10 @@ def _main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         run(cfg, run_dir)
+    except OSError as exc:  # a write deltacl did not wrap itself: still one line naming the path
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"deltacl: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        sys.exit(2)
     except DeltaclError as exc:
         print(f"deltacl: error: {exc}", file=sys.stderr)
         sys.exit(2)
@@ -169,7 +221,33 @@ def _main(cfg: DictConfig) -> None:
         sys.exit(2)
 
 
+def check_output_dirs(argv: list[str]) -> None:
+    """``hydra.run.dir=`` / ``hydra.sweep.dir=`` on the command line must be creatable folders.
+
+    Hydra creates them before deltacl runs, and a file in the way (or a path under a file)
+    ends in Hydra's traceback; checked here first, for one line naming the path.
+    """
+    for arg in argv:
+        key, _, value = arg.lstrip("+").partition("=")
+        if key not in ("hydra.run.dir", "hydra.sweep.dir") or not value or "${" in value:
+            continue
+        path = Path(value).expanduser()
+        for parent in (path, *path.parents):
+            if parent.exists():
+                if not parent.is_dir():
+                    where = "is a file" if parent == path else f"is under {parent}, a file"
+                    raise ConfigError(key, "a folder (or a path where one can be created)", f"{value} ({where})")
+                if not os.access(parent, os.W_OK | os.X_OK):
+                    raise ConfigError(key, "a writable folder", f"{value} ({parent} is not writable)")
+                break
+
+
 def main() -> None:
+    try:
+        check_output_dirs(sys.argv[1:])
+    except ConfigError as exc:
+        print(f"deltacl: error: {exc}", file=sys.stderr)
+        sys.exit(2)
     hydra.main(config_path=str(config_dir()), config_name="config", version_base="1.3")(_main)()
 
 

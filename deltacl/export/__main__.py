@@ -10,16 +10,24 @@ import torch
 
 from deltacl.errors import DeltaclError
 from deltacl.export.build import controller_from_checkpoint, find_checkpoint, save_controller
+from deltacl.export.settings import EXPORT_DTYPES, EXPORT_SETTINGS, check_n_vote
+
+
+def n_vote_argument(text: str) -> int:
+    try:
+        return check_n_vote(int(text), "--n-vote")
+    except (ValueError, DeltaclError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m deltacl.export", description=__doc__)
     parser.add_argument("source", help="a run folder (its checkpoints/) or one checkpoint .pt file")
     parser.add_argument("--out", default="controller.pt", help="where to write the TorchScript controller")
-    parser.add_argument("--setting", default="incremental", choices=["incremental", "batch"], help="which stream's final model")
+    parser.add_argument("--setting", default="incremental", choices=list(EXPORT_SETTINGS), help="which stream's final model")
     parser.add_argument("--subject", default=None, help="subject to export when the run holds several")
-    parser.add_argument("--n-vote", type=int, default=5, help="majority vote over this many recent decisions")
-    parser.add_argument("--dtype", default="float32", choices=["float32", "float64"], help="dtype of the per-tick computation")
+    parser.add_argument("--n-vote", type=n_vote_argument, default=5, help="majority vote over this many recent decisions")
+    parser.add_argument("--dtype", default="float32", choices=list(EXPORT_DTYPES), help="dtype of the per-tick computation")
     args = parser.parse_args(argv)
     try:
         with warnings.catch_warnings(record=True) as caught:

@@ -68,6 +68,18 @@ class Learner(ABC):
         """The values in use, for logs and result rows."""
         return {}
 
+    #: the constructor argument that sets the model's size (named when the memory check of
+    #: :meth:`estimated_memory_bytes` refuses a setting), e.g. ``"n_features"``; None: the data
+    memory_key: ClassVar[str | None] = None
+
+    def estimated_memory_bytes(self, n_inputs: int, n_train: int) -> int:
+        """Peak bytes ``fit``/``update``/``predict`` need for ``n_train`` windows of ``n_inputs``
+        features (checked against the free memory before any work, see
+        :mod:`deltacl.learners.memory`). Default: two float64 copies of the training data;
+        learners whose state grows with a hyperparameter override it.
+        """
+        return 2 * 8 * int(n_train) * int(n_inputs)
+
     def as_module(self) -> nn.Module:
         """A TorchScript-able module ``features (n, d) -> scores (n, c)``."""
         raise NotImplementedError(f"{type(self).__name__} has no TorchScript module")

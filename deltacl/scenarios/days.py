@@ -53,6 +53,46 @@ class StreamResult:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def explicit_orders(orders: object) -> list[tuple[int, ...]]:
+    """``scenario.orders`` given as a list: non-empty, distinct orders of one length, each a
+    permutation of the days ``0 .. n-1`` (checked here, before any data; the number of days of
+    each subject is checked again in :meth:`DaysScenario.orders_for`).
+
+    >>> explicit_orders([[0, 1, 2], [2, 0, 1]])
+    [(0, 1, 2), (2, 0, 1)]
+    >>> explicit_orders([[0, 1, 2], [0, 1, 2]])
+    Traceback (most recent call last):
+    ...
+    deltacl.errors.ConfigError: scenario.orders: expected distinct day orders (each stream once), got [[0, 1, 2], [0, 1, 2]]
+    """
+    key = "scenario.orders"
+    try:
+        parsed = [list(o) for o in orders]  # type: ignore[union-attr]
+    except TypeError:
+        raise ConfigError(key, "'chronological', 'reverse', 'all' or a list of day orders such as [[0,1,2],[2,1,0]]", _plain(orders)) from None
+    if not parsed:
+        raise ConfigError(key, "at least one day order ('chronological', 'reverse', 'all' or e.g. [[0,1,2]]); an empty list runs nothing", [])
+    out = []
+    for order in parsed:
+        if not order or not all(isinstance(d, int) and not isinstance(d, bool) for d in order):
+            raise ConfigError(key, "day orders of integer day indices, e.g. [[0,1,2],[2,1,0]]", _plain(orders))
+        if sorted(order) != list(range(len(order))):
+            raise ConfigError(key, f"each order a permutation of the days 0..{len(order) - 1} (every day once)", order)
+        out.append(tuple(order))
+    if len({len(o) for o in out}) > 1:
+        raise ConfigError(key, "orders of one length (the number of days)", _plain(orders))
+    if len(set(out)) != len(out):
+        raise ConfigError(key, "distinct day orders (each stream once)", _plain(orders))
+    return out
+
+
+def _plain(value: object) -> object:
+    """A ListConfig (or any nested sequence) as plain lists, for messages."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        return value
+    return [_plain(v) for v in value]  # type: ignore[union-attr]
+
+
 class DaysScenario:
     """Configuration and execution of the days scenario.
 
@@ -85,7 +125,7 @@ class DaysScenario:
             raise ConfigError("scenario.orders", "'chronological', 'reverse', 'all' or a list of day orders", orders)
         self.calibration_repetitions = int(calibration_repetitions)
         self.settings = tuple(settings)
-        self.orders = orders if isinstance(orders, str) else [tuple(int(d) for d in o) for o in orders]
+        self.orders = orders if isinstance(orders, str) else explicit_orders(orders)
 
     def orders_for(self, n_days: int) -> list[tuple[int, ...]]:
         days = tuple(range(n_days))

@@ -8,6 +8,7 @@ re-running the same command in the same folder resumes an interrupted run.
 
 from __future__ import annotations
 
+import io
 import json
 import time
 from collections import defaultdict
@@ -22,11 +23,13 @@ from tqdm import tqdm
 from deltacl.data.recording import Recording
 from deltacl.errors import DataFormatError
 from deltacl.learners.base import Learner
+from deltacl.learners.memory import check_memory
 from deltacl.loggers.tensorboard import TensorBoardLogger
 from deltacl.metrics import AccuracyMatrix
 from deltacl.scenarios.days import DaysScenario, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
-from deltacl.scenarios.store import ResultStore, UnitKey, atomic_write_text
+from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
+from deltacl.scenarios.store import ResultStore, UnitKey
 from deltacl.signal.chain import SignalChain
 
 
@@ -104,12 +107,17 @@ def run_study(
     the values selected on the first day of each order group (once per subject and first day).
     """
     run_dir = Path(run_dir)
+    with RunFolderLock(run_dir):  # a second process in this folder refuses, naming this one's pid
+        return _run_study(dataset, chain, make_learner, scenario, run_dir, config, logger)
+
+
+def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: StudyConfig, logger) -> dict:
     store = ResultStore(run_dir)
+    for folder in ("checkpoints", "kpca", "selection", "timings"):
+        remove_stale_temps(run_dir / folder)
     ckpt_dir = run_dir / "checkpoints"
     torch.manual_seed(config.seed)
     subjects = dataset.subjects()
-    timings: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
-    hparams: dict = {}
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
     for subject in subjects:
@@ -124,6 +132,8 @@ def run_study(
         if not pending:
             continue
         days = [DaySplits.from_windows(chain.features(rec), scenario.calibration_repetitions, n_classes) for rec in recordings]
+        # the config-based estimate (app.py) again, with this subject's sizes (joint fits every calibration split)
+        check_memory(make_learner(), int(days[0].windows.features.shape[1]), sum(int(d.calibration_mask.sum()) for d in days))
         signal_meta = {
             "fs": recordings[0].fs,
             "powerline": recordings[0].powerline,
@@ -148,19 +158,20 @@ def run_study(
             meta["row"]["hyperparameters"] = json.dumps(factory().hyperparameters(), sort_keys=True)
             results = scenario.run_orders(experiences, group.orders, setting, factory, meta)
             first, order = results[0], group.orders[0]
-            hparams = first.learner.hyperparameters()
-            for k, v in first.timings.items():
-                timings[setting][k] += v
+            unit = UnitKey(subject, group.name, setting, config.learner_name)
+            atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
             if config.checkpoints:  # one per group: the first order's final model
                 save_checkpoint(ckpt_dir / f"{subject}__{order_name(order)}__{setting}.pt", first.learner, experiences[order[-1]], chain, config, signal_meta)
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
-            store.write(UnitKey(subject, group.name, setting, config.learner_name), [row for r in results for row in r.rows])
+            store.write(unit, [row for r in results for row in r.rows])
             if logger is not None:
                 logger.log_stream(config.learner_name, setting, subject, order_name(order), first.matrix, list(order))
             bar.update(1)
     bar.close()
     store.consolidate()
-    summary = summarize(store.rows(), config, chain, scenario, hparams, timings, time.perf_counter() - started)
+    rows = store.rows()
+    hparams = hyperparameters_from_rows(rows)
+    summary = summarize(rows, config, chain, scenario, hparams, stored_timings(run_dir, store), time.perf_counter() - started)
     summary["quarantined_parts"] = [str(path) for path, _ in store.quarantined]  # corrupt parts found and recomputed
     summary["selection"] = {"config": None if config.selection is None else config.selection.describe(), "chosen": selected_from_files(run_dir / "selection")}
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
@@ -168,7 +179,7 @@ def run_study(
         metrics = {f"{s}/average_accuracy": v["average_accuracy"] for s, v in summary["settings"].items()}
         metrics.update({f"{s}/backward_transfer": v["backward_transfer"] for s, v in summary["settings"].items()})
         metrics.update({f"{s}/forward_transfer": v["forward_transfer"] for s, v in summary["settings"].items()})
-        logger.log_hparams({"learner": config.learner_name, **hparams, "norm_source": config.norm_source, "filter_mode": chain.mode}, metrics)
+        logger.log_hparams({"learner": config.learner_name, **{k: v for k, v in hparams.items() if not isinstance(v, list)}, "norm_source": config.norm_source, "filter_mode": chain.mode}, metrics)
     return summary
 
 
@@ -183,7 +194,7 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
     if chosen_file.is_file():
         record = json.loads(chosen_file.read_text())
         return record["chosen"], record
-    folder.mkdir(parents=True, exist_ok=True)
+    ensure_folder(folder)
     cal = first.calibration
     result = config.selection.select(config.learner_name, config.base_params, cal.x, cal.y, cal.repetitions)
     if result.rows:
@@ -206,14 +217,57 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
         rows = study.to_rows()
         import csv
 
-        with open(folder / f"{stem}__m_study.csv", "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        buffer = io.StringIO()
+        writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write_text(folder / f"{stem}__m_study.csv", buffer.getvalue())
     if logger is not None:
         logger.log_selection(f"{config.learner_name}/{subject}/day{first_day}", result)
     atomic_write_text(chosen_file, json.dumps(record, indent=2, sort_keys=True))
     return record["chosen"], record
+
+
+def timings_path(run_dir: Path, unit: UnitKey) -> Path:
+    """``timings/<part name>.json``: the fit / update / predict times of one unit, written just
+    before its part, so a resumed or repeated run reports the time of every unit, not only of
+    the units it computed itself."""
+    return run_dir / "timings" / (unit.filename().removesuffix(".csv") + ".json")
+
+
+def stored_timings(run_dir: Path, store: ResultStore) -> dict[str, dict[str, float]]:
+    """Per setting, the sum of the stored timings of every unit whose part exists."""
+    totals: dict[str, dict[str, float]] = defaultdict(dict)
+    for part in sorted(store.parts.glob("*.csv")):
+        path = run_dir / "timings" / (part.stem + ".json")
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):  # a part of a unit computed before timings were stored per unit
+            continue
+        setting = record.pop("setting")
+        for key, value in record.items():
+            totals[setting][key] = totals[setting].get(key, 0) + value
+    return dict(totals)
+
+
+def hyperparameters_from_rows(rows: list[dict]) -> dict:
+    """The hyperparameters the rows were computed with (their ``hyperparameters`` column).
+
+    One value per key when every stream used the same; with model selection (values per
+    subject and first day) a key whose values differ maps to the sorted list of its values.
+
+    >>> hyperparameters_from_rows([{"hyperparameters": '{"lam": 1.0, "seed": 0}'}, {"hyperparameters": '{"lam": 0.1, "seed": 0}'}])
+    {'lam': [0.1, 1.0], 'seed': 0}
+    """
+    values: dict[str, set] = defaultdict(set)
+    for text in {row["hyperparameters"] for row in rows}:
+        for key, value in json.loads(text).items():
+            values[key].add(json.dumps(value, sort_keys=True))
+    out = {}
+    for key, seen in sorted(values.items()):
+        decoded = sorted((json.loads(v) for v in seen), key=lambda v: (str(type(v)), v) if isinstance(v, (int, float, str)) else (str(type(v)), json.dumps(v)))
+        out[key] = decoded[0] if len(decoded) == 1 else decoded
+    return out
 
 
 def selected_from_files(folder: Path) -> list[dict]:
@@ -224,7 +278,6 @@ def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, conf
     """Final model of a stream, with what a deployment needs: the normalization statistics it
     was last used with, the signal chain, and the recording's fs, mains, channels and classes.
     Plain tensors, strings and numbers only (``torch.load(..., weights_only=True)``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         **signal_meta,
         "subject": last.subject,
@@ -235,9 +288,7 @@ def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, conf
         "norm_source": config.norm_source,
         "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in chain.describe().items()},
     }
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    atomic_torch_save(payload, path)  # temp file with the pid, no partial file on a full disk
 
 
 def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, class_names: list[str], per_day: int = 400) -> None:
@@ -253,10 +304,7 @@ def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, 
         xs.append(x[keep].float())
         ys.append(y[keep])
         ds.append(torch.full((keep.numel(),), day, dtype=torch.int64))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"features": torch.cat(xs), "labels": torch.cat(ys), "days": torch.cat(ds), "norm_source": norm_source, "class_names": list(class_names)}, tmp)
-    tmp.replace(path)
+    atomic_torch_save({"features": torch.cat(xs), "labels": torch.cat(ys), "days": torch.cat(ds), "norm_source": norm_source, "class_names": list(class_names)}, path)
 
 
 def matrices_from_rows(rows: list[dict]) -> dict[tuple[str, str, str, str], AccuracyMatrix]:
@@ -277,6 +325,20 @@ def matrices_from_rows(rows: list[dict]) -> dict[tuple[str, str, str, str], Accu
     return out
 
 
+def ragged_mean(series: list[np.ndarray]) -> tuple[list[float], list[float], list[int]]:
+    """Mean, std and count at each position over series of different lengths.
+
+    Subjects may have different numbers of days: position ``i`` (the i-th day of an order)
+    averages the streams that have an i-th day.
+
+    >>> ragged_mean([np.array([1.0, 0.5]), np.array([0.5, 0.5, 0.25])])
+    ([0.75, 0.5, 0.25], [0.25, 0.0, 0.0], [2, 2, 1])
+    """
+    n = max(len(s) for s in series)
+    columns = [[float(s[i]) for s in series if len(s) > i] for i in range(n)]
+    return [float(np.mean(c)) for c in columns], [float(np.std(c)) for c in columns], [len(c) for c in columns]
+
+
 def summarize(rows: list[dict], config: StudyConfig, chain: SignalChain, scenario: DaysScenario, hparams: dict, timings: dict, elapsed: float) -> dict:
     """Per setting: per-day accuracy (mean over streams), ACC, BWT, FWT; plus the run facts."""
     matrices = matrices_from_rows(rows)
@@ -285,10 +347,11 @@ def summarize(rows: list[dict], config: StudyConfig, chain: SignalChain, scenari
         chosen = [m for (s, o, st, l), m in matrices.items() if st == setting]
         if not chosen:
             continue
-        per_day = np.mean([m.per_day for m in chosen], axis=0)
+        per_day, per_day_std, per_day_streams = ragged_mean([m.per_day for m in chosen])
         settings[setting] = {
-            "per_day": per_day.tolist(),
-            "per_day_std": np.std([m.per_day for m in chosen], axis=0).tolist(),
+            "per_day": per_day,
+            "per_day_std": per_day_std,
+            "per_day_streams": per_day_streams,
             "average_accuracy": float(np.mean([m.average_accuracy for m in chosen])),
             "backward_transfer": float(np.mean([m.backward_transfer for m in chosen])),
             "forward_transfer": float(np.mean([m.forward_transfer for m in chosen])),

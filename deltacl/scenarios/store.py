@@ -40,13 +40,16 @@ import io
 import json
 import math
 import os
-import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
+from urllib.parse import quote
 
 from deltacl.errors import DataFormatError
+from deltacl.scenarios.run_folder import atomic_write_text, ensure_folder, remove_stale_temps
+
+__all__ = ["COLUMNS", "ResultStore", "UnitKey", "atomic_write_text", "check_rows", "rows_to_csv"]
 
 #: Columns of results.csv, in order (one row per subject, order, setting, learner,
 #: trained-through step, evaluated day and test repetition).
@@ -79,18 +82,21 @@ class UnitKey:
     learner: str
 
     def filename(self) -> str:
-        raw = f"{self.subject}__{self.order}__{self.setting}__{self.learner}"
-        return re.sub(r"[^A-Za-z0-9_.=-]", "_", raw) + ".csv"
+        """``<subject>__<order>__<setting>__<learner>.csv``, one name per unit (injective).
+
+        The subject id is percent-escaped (UTF-8, every byte outside ``[A-Za-z0-9.~-]``,
+        ``_`` included), so ``Jörg``/``Jürg`` and ``P 1``/``P_1`` get their own parts and the
+        first ``__`` always ends the subject; the rows keep the original id.
+
+        >>> [UnitKey(s, "0-1", "batch", "rlsc").filename() for s in ("P01", "P 1", "P_1", "Jörg")]
+        ['P01__0-1__batch__rlsc.csv', 'P%201__0-1__batch__rlsc.csv', 'P%5F1__0-1__batch__rlsc.csv', 'J%C3%B6rg__0-1__batch__rlsc.csv']
+        """
+        return f"{escape_id(self.subject)}__{self.order}__{self.setting}__{self.learner}.csv"
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def escape_id(raw: str) -> str:
+    """A subject id as a file-name component: percent-escaped, no ``_`` (see :meth:`UnitKey.filename`)."""
+    return quote(raw, safe="").replace("_", "%5F")
 
 
 def rows_to_csv(rows: Iterable[dict], columns: tuple[str, ...] = COLUMNS) -> str:
@@ -179,9 +185,8 @@ class ResultStore:
     def __init__(self, run_dir: str | os.PathLike) -> None:
         self.run_dir = Path(run_dir)
         self.parts = self.run_dir / "parts"
-        self.parts.mkdir(parents=True, exist_ok=True)
-        for stale in self.parts.glob(".*.tmp"):  # left by a killed writer; never a result
-            stale.unlink()
+        ensure_folder(self.parts)
+        remove_stale_temps(self.parts)  # left by killed writers (never a live one's); never a result
         self.quarantined: list[tuple[Path, str]] = []
         for part in sorted(self.parts.glob("*.csv")):
             try:

@@ -1,0 +1,45 @@
+"""The valid export settings, shared by ``python -m deltacl.export`` and ``export.*`` of a run.
+
+A run checks them before any work (:func:`check_export_settings`), so a bad choice never
+costs a whole study; the export CLI offers the same choices to argparse.
+
+Example:
+    >>> check_export_settings("incremental", 5, "float32", ("batch", "incremental", "joint"))
+    >>> check_export_settings("incremental", 5, "float16", ("batch", "incremental"))
+    Traceback (most recent call last):
+    ...
+    deltacl.errors.ConfigError: export.dtype: expected one of ['float32', 'float64'] (float16 gave NaN scores on 59 of 100 clean ticks), got 'float16'
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from deltacl.errors import ConfigError
+
+#: streams whose final model can be exported (``joint`` re-fits from scratch: no device update rule)
+EXPORT_SETTINGS = ("incremental", "batch")
+#: dtypes of the per-tick computation: float32 for the device, float64 for parity checks.
+#: float16 is not offered: the squared filter output of real EMG overflows it (NaN scores).
+EXPORT_DTYPES = ("float32", "float64")
+#: majority-vote length bounds: 1 = no smoothing; 1000 decisions = 50 s at a 50 ms hop
+N_VOTE_RANGE = (1, 1000)
+
+
+def check_n_vote(n_vote: object, key: str = "export.n_vote") -> int:
+    low, high = N_VOTE_RANGE
+    if isinstance(n_vote, bool) or not isinstance(n_vote, int) or not low <= n_vote <= high:
+        raise ConfigError(key, f"an integer in [{low}, {high}] (decisions in the majority vote)", n_vote)
+    return n_vote
+
+
+def check_export_settings(setting: object, n_vote: object, dtype: object, scenario_settings: Sequence[str]) -> None:
+    """Raise :class:`ConfigError` naming the first ``export.*`` key a run could not export with."""
+    if setting not in EXPORT_SETTINGS:
+        raise ConfigError("export.setting", f"one of {list(EXPORT_SETTINGS)}", setting)
+    if setting not in scenario_settings:
+        raise ConfigError("export.setting", f"a setting the scenario runs (scenario.settings = {list(scenario_settings)})", setting)
+    check_n_vote(n_vote)
+    if dtype not in EXPORT_DTYPES:
+        hint = " (float16 gave NaN scores on 59 of 100 clean ticks)" if dtype == "float16" else ""
+        raise ConfigError("export.dtype", f"one of {list(EXPORT_DTYPES)}{hint}", dtype)
