@@ -151,7 +151,7 @@ class RFSVM(Learner):
         self.n_random, self.seed = integer("RFSVM", "n_features", n_features), integer("RFSVM", "seed", seed, minimum=0)
         self.intercept_scaling = positive("RFSVM", "intercept_scaling", intercept_scaling)
         self.max_iter, self.tol = integer("RFSVM", "max_iter", max_iter), positive("RFSVM", "tol", tol)
-        self.update_max_iter = optional_integer("RFSVM", "update_max_iter", update_max_iter)
+        self.update_max_iter = optional_integer("RFSVM", "update_max_iter", update_max_iter, minimum=0)
         if anchor not in ("zero", "previous"):
             raise ConfigError("learner.anchor", "'zero' or 'previous' (RFSVM)", anchor)
         self.anchor = anchor

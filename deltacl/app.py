@@ -199,26 +199,36 @@ def base_params(learner_cfg: DictConfig) -> dict:
     return {k: v for k, v in params.items() if not (k.startswith("_") and k.endswith("_"))}
 
 
-def _main(cfg: DictConfig) -> None:
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
+def run_reporting(cfg: DictConfig, run_dir: Path) -> int:
+    """:func:`run`, with every refusal as one ``deltacl: error:`` line on stderr: returns 0 or 2.
+
+    Anything else (a bug) propagates with its traceback.
+    """
     try:
         run(cfg, run_dir)
     except OSError as exc:  # a write deltacl did not wrap itself: still one line naming the path
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"deltacl: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
     except DeltaclError as exc:
         print(f"deltacl: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
     except InstantiationException as exc:  # a component refused its config values
         cause = exc.__cause__ or exc
         if isinstance(cause, DeltaclError | ValueError | TypeError):
             print(f"deltacl: error: {cause}", file=sys.stderr)
-            sys.exit(2)
+            return 2
         raise
     except OmegaConfBaseException as exc:  # e.g. a bad interpolation: a config error, not a crash
         print(f"deltacl: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        return 2
+    return 0
+
+
+def _main(cfg: DictConfig) -> None:
+    status = run_reporting(cfg, Path(HydraConfig.get().runtime.output_dir))
+    if status:
+        sys.exit(status)
 
 
 def check_output_dirs(argv: list[str]) -> None:

@@ -77,7 +77,7 @@ def explicit_orders(orders: object) -> list[tuple[int, ...]]:
         if not order or not all(isinstance(d, int) and not isinstance(d, bool) for d in order):
             raise ConfigError(key, "day orders of integer day indices, e.g. [[0,1,2],[2,1,0]]", _plain(orders))
         if sorted(order) != list(range(len(order))):
-            raise ConfigError(key, f"each order a permutation of the days 0..{len(order) - 1} (every day once)", order)
+            raise ConfigError(key, f"permutations of the days 0..{len(order) - 1} (every day once in each order)", order)
         out.append(tuple(order))
     if len({len(o) for o in out}) > 1:
         raise ConfigError(key, "orders of one length (the number of days)", _plain(orders))

@@ -88,10 +88,11 @@ def ensure_folder(folder: Path) -> Path:
     """``mkdir -p`` whose failure (a file in the way, a read-only disk) is a :class:`RunFolderError`."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        blocking = next((p for p in (folder, *folder.parents) if p.exists() and not p.is_dir()), folder)
+        raise RunFolderError(f"cannot create the folder {folder}: {blocking} is a file") from None
     except OSError as exc:
         raise RunFolderError.from_os(folder, exc, "create the folder") from None
-    if not folder.is_dir():
-        raise RunFolderError(f"cannot create the folder {folder}: a file is in the way")
     return folder
 
 

@@ -75,7 +75,7 @@ def test_float32_input_and_fewer_windows_than_k(day):
     assert torch.equal(model.predict(x.float()), model.predict(x.float().double()))
     with pytest.raises(ValueError, match="at least 5 reference windows"):
         KNN(k=5).fit(x[:4], y[:4])
-    with pytest.raises(ValueError, match="k must be"):
+    with pytest.raises(ValueError, match="learner.k: expected an integer >= 1"):
         KNN(k=0)
 
 

@@ -94,7 +94,7 @@ def test_non_convergence_warns_and_bad_arguments(day):
         RFSVM(C=1e3, n_features=100, max_iter=1).fit(x, y)
     with pytest.raises(ValueError, match="anchor"):
         RFSVM(anchor="old")
-    with pytest.raises(ValueError, match="C, gamma"):
+    with pytest.raises(ValueError, match="learner.C: expected a finite number > 0"):
         RFSVM(C=0.0)
 
 
