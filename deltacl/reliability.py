@@ -1365,10 +1365,48 @@ def measure(quick: bool, workdir: Path, log: Callable[[str], None] = print) -> t
     return lines, ok
 
 
+# ============================================================ run folders and config values
+# (issue 11; the cases live in deltacl.reliability_runs, shared with tests/reliability/)
+
+#: table rows of the run-folder / config-value families, in order
+RUN_FOLDER_FAMILIES = (
+    "Re-run with other settings",
+    "Colliding subject names",
+    "Ragged days",
+    "Duplicate / empty orders",
+    "Non-finite hyperparameters",
+    "Export settings",
+    "Learner memory",
+    "Disk full / unwritable",
+    "Concurrent runs",
+)
+
+
+def run_folder_rows(workdir: Path, log: Callable[[str], None] = print) -> tuple[list[str], bool]:
+    """One table row per family: tried / clean / traceback / silent wrong, with what was tried."""
+    from deltacl.reliability_runs import CLEAN, SILENT, TRACEBACK, run_all
+
+    outcomes, constructions, seconds = run_all(workdir / "run-folder", log)
+    lines, ok = [], True
+    for family in RUN_FOLDER_FAMILIES:
+        mine = [o for o in outcomes + constructions if o.family == family]
+        counts = Counter(o.status for o in mine)
+        ok &= counts[CLEAN] == len(mine)
+        tried = "; ".join(o.case for o in outcomes if o.family == family)
+        if family == "Non-finite hyperparameters":
+            tried = f"{len(constructions)} constructions (inf, -inf, nan, -1, 0 per numeric argument of every learner); CLI: {tried}"
+        lines.append(
+            f"| {family} | {len(mine)}: {tried} | {counts[CLEAN]} clean, {counts[TRACEBACK]} traceback, {counts[SILENT]} silent wrong |"
+        )
+    log(f"run folders and config values: {len(outcomes) + len(constructions)} cases in {seconds:.1f} s")
+    return lines, ok
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m deltacl.reliability", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer fuzz examples and kills, fault cases through the loaders only (about 2 minutes)")
     parser.add_argument("--keep", type=Path, default=None, help="keep the work files in this folder (default: a temporary folder, removed)")
+    parser.add_argument("--only", choices=["all", "run-folder"], default="all", help="run-folder: only the run-folder / config-value rows (about 30 s)")
     args = parser.parse_args(argv)
     import torch
 
@@ -1376,11 +1414,14 @@ def main(argv: list[str] | None = None) -> int:
     workdir = Path(tempfile.mkdtemp(prefix="deltacl-reliability-")) if args.keep is None else args.keep
     workdir.mkdir(parents=True, exist_ok=True)
     try:
-        lines, ok = measure(args.quick, workdir, log=lambda m: print(m, file=sys.stderr))
+        log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+        lines, ok = (["| What | Tried | Result |", "| --- | --- | --- |"], True) if args.only == "run-folder" else measure(args.quick, workdir, log=log)
+        extra, extra_ok = run_folder_rows(workdir, log=log)
+        lines, ok = lines + extra, ok and extra_ok
     finally:
         if args.keep is None:
             shutil.rmtree(workdir, ignore_errors=True)
-    command = "python -m deltacl.reliability" + (" --quick" if args.quick else "")
+    command = "python -m deltacl.reliability" + (" --quick" if args.quick else "") + (" --only run-folder" if args.only == "run-folder" else "")
     print(f"\nMeasured by `{command}` in {time.perf_counter() - started:.0f} s ({os.cpu_count()} CPUs, torch {torch.__version__}):\n")
     print("\n".join(lines))
     if not ok:

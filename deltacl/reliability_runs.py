@@ -89,9 +89,11 @@ def run_app(run_dir: Path, overrides: list[str], cache: Path | None, base: list[
     """
     import warnings
 
-    from deltacl.app import run_reporting
+    import deltacl.app
 
+    run_reporting = getattr(deltacl.app, "run_reporting", None) or _report  # _report: the app before run_reporting existed
     err = io.StringIO()
+    run_dir.mkdir(parents=True, exist_ok=True)  # Hydra creates the run folder before the app runs
     try:
         cfg = compose([*base, *([] if cache is None else [f"dataset.cache_dir={cache}"]), *overrides])
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
@@ -101,6 +103,32 @@ def run_app(run_dir: Path, overrides: list[str], cache: Path | None, base: list[
         return AppResult(1, err.getvalue() + traceback.format_exc())
     summary = run_dir / "summary.json"
     return AppResult(rc, err.getvalue(), json.loads(summary.read_text()) if rc == 0 and summary.is_file() else None)
+
+
+def _report(cfg, run_dir: Path) -> int:
+    """What ``_main`` of the app did before :func:`deltacl.app.run_reporting` (for comparisons
+    against older code): a DeltaclError, a refused component or a config error is rc 2."""
+    from hydra.errors import InstantiationException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from deltacl.app import run
+    from deltacl.errors import DeltaclError
+
+    try:
+        run(cfg, run_dir)
+    except DeltaclError as exc:
+        print(f"deltacl: error: {exc}", file=sys.stderr)
+        return 2
+    except InstantiationException as exc:
+        cause = exc.__cause__ or exc
+        if isinstance(cause, DeltaclError | ValueError | TypeError):
+            print(f"deltacl: error: {cause}", file=sys.stderr)
+            return 2
+        raise
+    except OmegaConfBaseException as exc:
+        print(f"deltacl: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def run_cli(args: list[str], cache: Path, timeout: float = 300, preexec: Callable[[], None] | None = None) -> subprocess.CompletedProcess:
@@ -418,13 +446,17 @@ def live_temp_files_kept(workdir: Path) -> tuple[str, str]:
 
     parts = workdir / "temps" / "parts"
     parts.mkdir(parents=True)
-    with lock_held_by_child(workdir / "temps-other") as live:
+    writer = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])  # a live process (another writer)
+    try:
         dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True).stdout.strip()
-        files = {who: parts / f".P01__0-1-2__batch__rlsc.csv.{pid}.tmp" for who, pid in (("live", live), ("dead", dead), ("own", os.getpid()))}
+        files = {who: parts / f".P01__0-1-2__batch__rlsc.csv.{pid}.tmp" for who, pid in (("live", writer.pid), ("dead", dead), ("own", os.getpid()))}
         for f in files.values():
             f.write_text("partial")
         ResultStore(parts.parent)
         kept = {who: f.exists() for who, f in files.items()}
+    finally:
+        writer.kill()
+        writer.wait()
     if kept != {"live": True, "dead": False, "own": False}:
         return SILENT, f"kept {kept}"
     return CLEAN, "live kept, dead and own removed"
