@@ -28,6 +28,7 @@ Example:
     ...     (run / ".lock").read_text() == str(os.getpid())
     True
     >>> check_fingerprint(run, {"learner": {"lam": 1.0}, "seed": 0})  # first run: stored
+    >>> _ = (run / "results.csv").write_text("...")  # the run leaves results
     >>> check_fingerprint(run, {"learner": {"lam": 1000.0}, "seed": 0})
     Traceback (most recent call last):
     ...
