@@ -34,32 +34,15 @@ import deltacl
 from deltacl.errors import ConfigError, DataFormatError
 from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE, Controller
 from deltacl.signal.chain import SignalChain
+from deltacl.export.settings import EXPORT_DTYPES, check_controller_settings
 from deltacl.tensorfile import load_tensors
 
 METADATA = "metadata.json"
 MANIFEST_SUFFIX = ".manifest.json"
 MANIFEST_FORMAT = "deltacl-controller-manifest/1"
-#: The tick dtypes the export accepts (the CLI's and the config's choices).
-EXPORT_DTYPES = ("float32", "float64")
 CHECKPOINT_KEYS = ("state", "chain", "fs", "powerline", "n_channels", "class_names", "norm_min", "norm_max")
 CHAIN_KEYS = ("filter_mode", "notch_quality", "band", "band_order", "window_ms", "hop_ms")
 WRITTEN_BY_A_RUN = "a deltacl checkpoint written by a run (python -m deltacl ...)"
-
-
-def check_export_settings(n_vote: Any, dtype: Any, fault_limit: Any = DEFAULT_FAULT_LIMIT, safe_gesture: Any = DEFAULT_SAFE_GESTURE, prefix: str = "export") -> None:
-    """Refuse impossible export settings with a :class:`ConfigError` (before any work).
-
-    ``dtype`` is a name from :data:`EXPORT_DTYPES`; ``safe_gesture`` a label index or a class
-    name (checked against the classes when the controller is built).
-    """
-    if isinstance(n_vote, bool) or not isinstance(n_vote, int) or n_vote < 1:
-        raise ConfigError(f"{prefix}.n_vote", "an integer >= 1 (decisions in the majority vote)", n_vote)
-    if dtype not in EXPORT_DTYPES:
-        raise ConfigError(f"{prefix}.dtype", f"one of {list(EXPORT_DTYPES)} (float16 overflows the squared filter output)", dtype)
-    if isinstance(fault_limit, bool) or not isinstance(fault_limit, (int, float)) or not math.isfinite(fault_limit) or fault_limit <= 0:
-        raise ConfigError(f"{prefix}.fault_limit", "a finite positive amplitude in the recording's unit (e.g. the ADC full scale)", fault_limit)
-    if isinstance(safe_gesture, bool) or not isinstance(safe_gesture, (int, str)) or (isinstance(safe_gesture, int) and safe_gesture < 0):
-        raise ConfigError(f"{prefix}.safe_gesture", "a label index >= 0 or a class name", safe_gesture)
 
 
 def find_checkpoint(source: str | Path, setting: str = "incremental", subject: str | None = None) -> Path:
@@ -127,7 +110,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise DataFormatError(path, "class_names", "a non-empty list of class names", names)
     n_channels = int(_number(path, "n_channels", ckpt["n_channels"], "a positive channel count", lambda v: v >= 1 and float(v).is_integer()))
     _number(path, "fs", ckpt["fs"], "a positive sampling rate in Hz", lambda v: v > 0)
-    _number(path, "powerline", ckpt["powerline"], "a positive mains frequency in Hz", lambda v: v > 0)
+    if ckpt["powerline"] is not None:  # None: the recordings declared none (then the chain has no notch)
+        _number(path, "powerline", ckpt["powerline"], "a positive mains frequency in Hz, or None", lambda v: v > 0)
     for key in ("norm_min", "norm_max"):
         _tensor(path, key, ckpt[key], (n_channels,))
     _check_model_state(path, state, n_channels, len(names))
@@ -186,7 +170,7 @@ def controller_from_checkpoint(
     """A :class:`Controller` holding the checkpoint's model, statistics and signal chain."""
     path = Path(path)
     dtype_name = str(dtype).replace("torch.", "")
-    check_export_settings(n_vote, dtype_name, fault_limit, safe_gesture)
+    check_controller_settings(n_vote, dtype_name, fault_limit, safe_gesture)
     ckpt = read_checkpoint(path)
     state, chain_cfg = ckpt["state"], ckpt["chain"]
     if chain_cfg["filter_mode"] != "causal":
@@ -204,6 +188,7 @@ def controller_from_checkpoint(
             band_order=chain_cfg["band_order"],
             window_ms=chain_cfg["window_ms"],
             hop_ms=chain_cfg["hop_ms"],
+            round_to_samples=chain_cfg.get("round_to_samples", False),  # absent: a checkpoint of deltacl 0.1, which never rounded
         )
     except (TypeError, IndexError, KeyError) as exc:
         raise DataFormatError(path, "chain", "the signal chain's settings as a run writes them", f"{chain_cfg} ({exc})") from None
@@ -213,7 +198,7 @@ def controller_from_checkpoint(
     safe = safe_label(safe_gesture, class_names)
     try:
         return Controller(
-            sos=chain.sos(fs, float(ckpt["powerline"])),
+            sos=chain.sos(fs, None if ckpt["powerline"] is None else float(ckpt["powerline"])),
             fs=fs,
             n_channels=int(ckpt["n_channels"]),
             window=window,
