@@ -17,7 +17,9 @@ export:            # TorchScript controller(s) at the end of the run (needs chec
   enabled: false   # true: <run folder>/controllers/<checkpoint name>.pt for each stream of `setting`
   setting: incremental
   n_vote: 5
-  dtype: float32
+  dtype: float32   # float32 (the device) | float64 (parity checks)
+  fault_limit: 1.0e+5   # |sample| above this (recording units, e.g. the ADC full scale) is a fault: held, counted, safe gesture
+  safe_gesture: 0       # label index or class name the hand falls back to while the window holds a fault
 
 hydra:
   run:

@@ -63,7 +63,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         raise ConfigError("export.enabled", "checkpoints=true (the controller is built from the stream checkpoints)", True)
     scenario = build("scenario", cfg.scenario)
     if cfg.export.enabled:
-        check_export_settings(cfg.export.setting, cfg.export.n_vote, cfg.export.dtype, scenario.settings)
+        check_export_settings(cfg.export.setting, cfg.export.n_vote, cfg.export.dtype, scenario.settings, cfg.export.get("fault_limit"), cfg.export.get("safe_gesture"))
     chain = build("preprocessing.chain", cfg.preprocessing.chain)
     make_learner = lambda **params: instantiate(cfg.learner, **params)  # noqa: E731 - a fresh learner per stream
     selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
@@ -185,7 +185,10 @@ def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
     for ckpt in sorted((run_dir / "checkpoints").glob(f"*__{export_cfg.setting}.pt")):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated")
-            controller = controller_from_checkpoint(ckpt, n_vote=int(export_cfg.n_vote), dtype=getattr(torch, export_cfg.dtype))
+            controller = controller_from_checkpoint(
+                ckpt, n_vote=int(export_cfg.n_vote), dtype=getattr(torch, export_cfg.dtype),
+                fault_limit=float(export_cfg.fault_limit), safe_gesture=export_cfg.safe_gesture,
+            )
             written.append(save_controller(controller, run_dir / "controllers" / ckpt.name, ckpt))
     print(f"exported {len(written)} controller(s) to {run_dir / 'controllers'}")
     return written

@@ -404,7 +404,7 @@ def _(root):
 fault("delta", "fs missing (null)", "fs_powerline", "dataset.fs", ConfigError)(lambda root: _no_path(_delta_bad(root, fs=None)))
 fault("delta", "powerline missing (null)", "fs_powerline", "dataset.powerline", ConfigError)(lambda root: _no_path(_delta_bad(root, powerline=None)))
 fault("delta", "powerline above fs/2", "fs_powerline", "dataset.powerline", ConfigError)(lambda root: _no_path(_delta_bad(root, powerline=600.0)))
-fault("delta", "window longer than a repetition (80-sample repetitions)", "window", "preprocessing.window_ms", ConfigError, level="study")(
+fault("delta", "window longer than a repetition (80-sample repetitions)", "window", "preprocessing.chain.window_ms", ConfigError, level="study")(
     lambda root: _delta_bad(root, delta_matrix(22, rows=80))
 )
 
@@ -492,7 +492,7 @@ fault("flexemg", "powerline inconsistent (dataset.powerline=50)", "fs_powerline"
 )
 
 
-@fault("flexemg", "window longer than a repetition (trim 0.45)", "window", "preprocessing.window_ms", ConfigError, level="study")
+@fault("flexemg", "window longer than a repetition (trim 0.45)", "window", "preprocessing.chain.window_ms", ConfigError, level="study")
 def _(root):
     path, make = _flex_bad(root, trim=0.45)  # 400 - 2 * 180 = 40 labeled samples per hold
     return Built(make, flex_trial_path(root, "001", 1, "Train", 1).parent)
@@ -602,7 +602,7 @@ FOLDER_CASES: dict[str, tuple[str, str, dict | None, dict | None, str]] = {
     "class_names inconsistent across days": ("fs_powerline", "class_names", None, folder_meta(class_names=["rest", "close", "open"]), "file"),
     "channel count inconsistent across days": ("shape", "emg", _day(emg=GOOD_DAY["emg"][:, :2]), None, "file"),
     "powerline above fs/2": ("fs_powerline", "powerline", None, folder_meta(powerline=600.0), "file"),
-    "window longer than a repetition": ("window", "preprocessing.window_ms", folder_arrays(23, hold=60), None, "study"),
+    "window longer than a repetition": ("window", "preprocessing.chain.window_ms", folder_arrays(23, hold=60), None, "study"),
 }
 
 for _fmt in ("h5", "npz"):

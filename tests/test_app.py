@@ -77,13 +77,13 @@ def test_missing_scenario_lists_the_choices(tmp_path):
 def test_impossible_band_edge_fails_before_any_work(tmp_path):
     result = cli(["+scenario=days", "dataset.fs=1000.0", "preprocessing.chain.band_high=500.0"], tmp_path)
     assert result.returncode == 2
-    assert "preprocessing.bandpass.high" in result.stderr and "Nyquist" in result.stderr
+    assert "preprocessing.chain.band_high" in result.stderr and "Nyquist" in result.stderr
     assert not (tmp_path / "cache").exists()  # no data was generated
 
 
 def test_bad_learner_value_fails_clearly(tmp_path):
     result = cli(["+scenario=days", "learner.lam=-1", *TINY[:-1]], tmp_path)
-    assert result.returncode == 2 and "lam (lambda) must be a finite number > 0" in result.stderr
+    assert result.returncode == 2 and "learner.lam: expected a finite number > 0" in result.stderr
     assert "Traceback" not in result.stderr
 
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: module constants that f-string keys start with (``{KEY}.mode`` in the signal chain, ...)
 CONSTANTS = {"KEY": "preprocessing.chain", "CHAIN": "preprocessing.chain"}
 #: per file, local names whose value is a config key (a parameter's default)
-LOCALS = {"deltacl/signal/design.py": {"key": "preprocessing.chain.band"}}
+LOCALS = {"deltacl/signal/design.py": {"key": "preprocessing.chain.band"}, "deltacl/export/settings.py": {"prefix": "export"}}
 CALL = re.compile(r"ConfigError\(\s*(f?)\"([^\"]+)\"")
 
 

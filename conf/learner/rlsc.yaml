@@ -2,3 +2,4 @@
 _target_: deltacl.learners.RLSC
 lam: 1.0
 forgetting: 1.0
+fit_intercept: true   # a per-class bias (the paper has none; README "Intercept")

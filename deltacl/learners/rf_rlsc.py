@@ -16,7 +16,8 @@ import torch
 from torch import nn
 
 from deltacl.learners.random_features import RandomFourierFeatures
-from deltacl.learners.rlsc import RLSC, check_positive
+from deltacl.learners.hyperparameters import integer, positive
+from deltacl.learners.rlsc import RLSC
 
 
 class RFRLSC(RLSC):
@@ -34,18 +35,15 @@ class RFRLSC(RLSC):
     """
 
     name = "rf_rlsc"
+    memory_key = "n_features"  # the factor and Gram grow as M^2
 
     def __init__(
         self, lam: float = 0.01, gamma: float = 0.5, n_features: int = 500, seed: int = 0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = False
     ) -> None:
         super().__init__(lam=lam, forgetting=forgetting, rank_one_below=rank_one_below, fit_intercept=fit_intercept)
-        if isinstance(n_features, bool) or not isinstance(n_features, (int, np.integer, float)) or not np.isfinite(n_features) or int(n_features) != n_features or n_features < 1:
-            raise ValueError(f"RFRLSC: n_features (M) must be an integer >= 1, got {n_features!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-            raise ValueError(f"RFRLSC: seed must be an integer, got {seed!r}")
-        self.gamma = check_positive("RFRLSC", "gamma", gamma)
-        self.n_random = int(n_features)
-        self.seed = int(seed)
+        self.gamma = positive("RFRLSC", "gamma", gamma)
+        self.n_random = integer("RFRLSC", "n_features", n_features, minimum=1)
+        self.seed = integer("RFRLSC", "seed", seed, minimum=0)
         self.feature_map: RandomFourierFeatures | None = None
 
     def _build_feature_map(self, n_inputs: int) -> None:

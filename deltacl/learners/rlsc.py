@@ -30,7 +30,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
+from deltacl.learners.hyperparameters import in_interval, integer, positive
 from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve
 
 _F64 = torch.float64
@@ -41,13 +43,6 @@ class BiasFeature(nn.Module):
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         return torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=phi.dtype, device=phi.device)], dim=1)
-
-
-def check_positive(owner: str, name: str, value: float) -> float:
-    """``value`` as a finite float ``> 0``, else a ``ValueError`` naming the parameter."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(float(value)) or not value > 0:
-        raise ValueError(f"{owner}: {name} must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 class LinearScorer(nn.Module):
@@ -89,15 +84,11 @@ class RLSC(Learner):
     def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = True) -> None:
         super().__init__()
         name = type(self).__name__
-        self.lam = check_positive(name, "lam (lambda)", lam)
-        if isinstance(forgetting, bool) or not isinstance(forgetting, numbers.Real) or not 0 < forgetting <= 1:
-            raise ValueError(f"{name}: forgetting must be in (0, 1], got {forgetting!r}")
-        if isinstance(rank_one_below, bool) or not isinstance(rank_one_below, numbers.Integral) or rank_one_below < 1:
-            raise ValueError(f"{name}: rank_one_below must be an integer >= 1, got {rank_one_below!r}")
+        self.lam = positive(name, "lam", lam)
+        self.forgetting = in_interval(name, "forgetting", forgetting, 0.0, 1.0, closed_low=False)
+        self.rank_one_below = integer(name, "rank_one_below", rank_one_below, minimum=0)
         if not isinstance(fit_intercept, (bool, np.bool_)):
-            raise ValueError(f"{name}: fit_intercept must be true or false, got {fit_intercept!r}")
-        self.forgetting = float(forgetting)
-        self.rank_one_below = int(rank_one_below)
+            raise ConfigError("learner.fit_intercept", f"true or false ({name})", fit_intercept)
         self.fit_intercept = bool(fit_intercept)
         self.factor: torch.Tensor | None = None  # R (m, m), upper
         self.targets: torch.Tensor | None = None  # b (m, c)

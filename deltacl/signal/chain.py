@@ -69,6 +69,8 @@ class WindowFeatures:
 KEY = "preprocessing.chain"
 #: ``band_high: auto``: ``min(AUTO_HIGH_HZ, AUTO_HIGH_NYQUIST * fs)``
 AUTO_HIGH_HZ, AUTO_HIGH_NYQUIST = 500.0, 0.45
+#: ``round_to_samples`` moves a length by at most this fraction (a 0.3 ms window at 2 kHz is refused, not made 0.5 ms)
+MAX_ROUNDING = 0.05
 
 
 class SignalChain:
@@ -175,8 +177,9 @@ class SignalChain:
         for name, ms in (("window_ms", self.window_ms), ("hop_ms", self.hop_ms)):
             samples = ms * fs / 1000.0
             whole = int(round(samples))
-            if whole < 1 or (abs(samples - whole) > 1e-9 and not self.round_to_samples):
-                hint = "" if whole < 1 else f" (or {KEY}.round_to_samples=true)"
+            off = abs(samples - whole)
+            if whole < 1 or (off > 1e-9 and not self.round_to_samples) or off > MAX_ROUNDING * samples:
+                hint = f" (or {KEY}.round_to_samples=true)" if not self.round_to_samples else f" (rounding would change it by more than {MAX_ROUNDING:.0%})"
                 raise ConfigError(f"{KEY}.{name}", f"a whole number (>= 1) of samples at fs = {fs} Hz{hint}", f"{ms} ms = {samples:.6g} samples")
             out.append(whole)
         return out[0], out[1]

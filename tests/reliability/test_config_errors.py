@@ -26,16 +26,16 @@ from deltacl.reliability import write_folder_study
 SCENARIO = "+scenario=days"
 #: name: (arguments, exit status, substrings the error output must contain)
 CASES: dict[str, tuple[list[str], int, list[str]]] = {
-    "band edge at Nyquist": ([SCENARIO, "dataset.fs=1000.0", "preprocessing.chain.band_high=500.0"], 2, ["preprocessing.bandpass.high", "Nyquist", "500.0"]),
+    "band edge at Nyquist": ([SCENARIO, "dataset.fs=1000.0", "preprocessing.chain.band_high=500.0"], 2, ["preprocessing.chain.band_high", "Nyquist", "500.0"]),
     "band edge above Nyquist (folder data at 1 kHz, fs read from the files)": (
-        [SCENARIO, "dataset=folder", "dataset.root={study}", "preprocessing.chain.band_high=600.0"], 2, ["preprocessing.bandpass.high", "Nyquist"],
+        [SCENARIO, "dataset=folder", "dataset.root={study}", "preprocessing.chain.band_high=600.0"], 2, ["preprocessing.chain.band_high", "Nyquist"],
     ),
-    "lower band edge above the upper": ([SCENARIO, "preprocessing.chain.band_low=600", "preprocessing.chain.band_high=500"], 2, ["preprocessing.bandpass.low"]),
-    "M = 0 (learner.n_features=0)": ([SCENARIO, "learner.n_features=0"], 2, ["learner", "n_features (M) must be an integer >= 1", "got 0"]),
-    "M < 0": ([SCENARIO, "learner.n_features=-5"], 2, ["n_features (M) must be an integer >= 1"]),
-    "lambda = 0 (rf_rlsc)": ([SCENARIO, "learner.lam=0"], 2, ["lam (lambda) must be a finite number > 0", "got 0"]),
-    "lambda < 0 (rlsc)": ([SCENARIO, "learner=rlsc", "learner.lam=-1"], 2, ["RLSC", "lam (lambda) must be a finite number > 0"]),
-    "lambda not a number": ([SCENARIO, "learner.lam=abc"], 2, ["learner (deltacl.learners.RFRLSC)"]),
+    "lower band edge above the upper": ([SCENARIO, "preprocessing.chain.band_low=600", "preprocessing.chain.band_high=500"], 2, ["preprocessing.chain.band_low"]),
+    "M = 0 (learner.n_features=0)": ([SCENARIO, "learner.n_features=0"], 2, ["learner.n_features: expected an integer >= 1", "got 0"]),
+    "M < 0": ([SCENARIO, "learner.n_features=-5"], 2, ["learner.n_features: expected an integer >= 1"]),
+    "lambda = 0 (rf_rlsc)": ([SCENARIO, "learner.lam=0"], 2, ["learner.lam: expected a finite number > 0", "got 0"]),
+    "lambda < 0 (rlsc)": ([SCENARIO, "learner=rlsc", "learner.lam=-1"], 2, ["RLSC", "learner.lam: expected a finite number > 0"]),
+    "lambda not a number": ([SCENARIO, "learner.lam=abc"], 2, ["learner.lam", "abc"]),
     "unknown learner": ([SCENARIO, "learner=nope"], 1, ["Could not find 'learner/nope'", "Available options in 'learner'", "rf_rlsc", "rlsc", "knn", "lda"]),
     "unknown dataset": ([SCENARIO, "dataset=nope"], 1, ["Could not find 'dataset/nope'", "Available options in 'dataset'", "delta", "flexemg", "folder", "synthetic"]),
     "missing scenario": ([], 2, ["scenario", "+scenario=<name>", "'days'"]),
@@ -47,7 +47,7 @@ CASES: dict[str, tuple[list[str], int, list[str]]] = {
     "too few repetitions for the split": ([SCENARIO, "dataset.n_repetitions=2"], 2, ["scenario.calibration_repetitions", "dataset.n_repetitions = 2"]),
     "required dataset.root missing (dataset=delta)": ([SCENARIO, "dataset=delta"], 2, ["dataset.root", "required"]),
     "powerline above fs/2": ([SCENARIO, "dataset.fs=1000.0", "dataset.powerline=600.0", "preprocessing.chain.band_high=450"], 2, ["600"]),
-    "window not a whole number of samples": ([SCENARIO, "preprocessing.chain.window_ms=0.3"], 2, ["preprocessing.window_ms", "whole number"]),
+    "window not a whole number of samples": ([SCENARIO, "preprocessing.chain.window_ms=0.3"], 2, ["preprocessing.chain.window_ms", "whole number", "more than 5%"]),
 }
 
 
