@@ -8,7 +8,7 @@ description: 5 folds, 8-point axes over the SPEC §5 ranges (8 x 8 for 2-D grids
 folds: segments     # segments: whole class x repetition segments out | blocks: blocks inside each segment (0.1)
 n_folds: 5          # lowered (and recorded) when the calibration split has fewer segments / windows
 gap: 3              # blocks only: window / hop - 1
-tie_break: squared_error   # squared_error | margin | simplicity | least_regularized (README "Model selection")
+tie_break: margin    # margin | squared_error | simplicity | least_regularized: chosen by python -m bench selection_study (README)
 penalty: 2.0
 std_ddof: 0
 tie_tol: 1.0e-12

@@ -6,11 +6,11 @@
 _target_: deltacl.selection.ModelSelection
 _convert_: all
 name: paper
-description: SPEC §5 grids, 10 folds (whole class x repetition segments out, ties by validation squared error)
+description: SPEC §5 grids, 10 folds (whole class x repetition segments out, ties by the validation margin)
 folds: segments     # segments: whole class x repetition segments out | blocks: blocks inside each segment (0.1)
 n_folds: 10         # lowered (and recorded) when the calibration split has fewer segments / windows
 gap: 3              # blocks only: window / hop - 1 = 200 ms / 50 ms - 1: no training window overlaps a validation window
-tie_break: squared_error   # squared_error | margin | simplicity | least_regularized (README "Model selection")
+tie_break: margin    # margin | squared_error | simplicity | least_regularized: chosen by python -m bench selection_study (README)
 penalty: 2.0        # score = mean - 2 std over the folds
 std_ddof: 0
 tie_tol: 1.0e-12

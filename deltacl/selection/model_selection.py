@@ -59,7 +59,8 @@ class ModelSelection:
         gap: ``blocks`` only: windows left out on each side of a validation block
             (``window / hop - 1``).
         tie_break: how grid points tied on the score are ordered, one of
-            :data:`~deltacl.selection.search.TIE_BREAKS` (default ``squared_error``).
+            :data:`~deltacl.selection.search.TIE_BREAKS` (default ``margin``, chosen by
+            ``python -m bench selection_study``; README "Model selection that generalizes").
         penalty: score = mean - ``penalty`` * std over the folds (2 in the paper).
         std_ddof: delta degrees of freedom of that std (0: population std).
         tie_tol: scores within this of the best are tied (then the simplest wins, see
@@ -85,7 +86,7 @@ class ModelSelection:
         penalty: float = PENALTY,
         std_ddof: int = 0,
         tie_tol: float = TIE_TOL,
-        tie_break: str = "squared_error",
+        tie_break: str = "margin",
         fast_path: bool = True,
         grids: Mapping[str, Mapping[str, Any]] | None = None,
         m_study: Mapping[str, Any] | None = None,

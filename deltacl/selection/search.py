@@ -8,10 +8,11 @@ and tested on its validation set; its *score* is ``mean - penalty * std`` over t
 Choice: the highest score wins; grid points within ``tol = 1e-12`` of the best score are
 tied, and the tie rule (``selection.tie_break``, :data:`TIE_BREAKS`) decides among them:
 
-* ``squared_error`` (the default): the lowest mean validation squared error of the class
-  scores against one-hot targets (the loss RLSC minimizes; a Brier score for learners whose
-  scores are class probabilities), a continuous value that rarely ties;
-* ``margin``: the highest mean validation margin (true-class score minus the best other);
+* ``margin`` (the default): the highest mean validation margin (true-class score minus the
+  best other class's score), a continuous value that rarely ties and rewards the confident,
+  well-separated models that held up best on later days;
+* ``squared_error``: the lowest mean validation squared error of the class scores against
+  one-hot targets (the loss RLSC minimizes; a Brier score for probability scores);
 * ``simplicity``: the smallest :func:`simplicity_key` (strongest regularization / smallest
   model, the rule of deltacl 0.1);
 * ``least_regularized``: the largest :func:`simplicity_key`.
@@ -51,7 +52,7 @@ from deltacl.selection.grids import grid_points
 
 PENALTY = 2.0
 TIE_TOL = 1e-12
-TIE_BREAKS = ("squared_error", "margin", "simplicity", "least_regularized")
+TIE_BREAKS = ("margin", "squared_error", "simplicity", "least_regularized")
 
 
 # -- the tie-break rule -----------------------------------------------------------------
