@@ -412,8 +412,9 @@ def _check_period(path: Path, p: Any, name: str, expected: int) -> None:
 def _check_labelnames(path: Path, p: Any) -> None:
     want = f"the gesture names {list(FLEXEMG_GESTURES)}"
     names = np.atleast_1d(np.asarray(_field(path, p, "labelnames", want), dtype=object)).tolist()
-    if [str(n).strip() if isinstance(n, str) else n for n in names] != list(FLEXEMG_GESTURES):
-        raise DataFormatError(path, "p.labelnames", want, names)
+    # compare as strings only: a damaged file can hold arrays here, whose == is elementwise
+    if len(names) != len(FLEXEMG_GESTURES) or not all(isinstance(n, str) and n.strip() == g for n, g in zip(names, FLEXEMG_GESTURES)):
+        raise DataFormatError(path, "p.labelnames", want, [n if isinstance(n, str) else type(n).__name__ for n in names])
 
 
 def _sequence(path: Path, p: Any) -> tuple[int, ...]:

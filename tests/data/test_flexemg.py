@@ -351,3 +351,20 @@ def test_real_days_study_end_to_end(tmp_path, capsys):
         print(f"\nflexemg days study (RLSC lam=1, 20-450 Hz, calibration norm): per-day accuracy {per_day}")
     assert set(per_day) == {"batch", "incremental", "joint"} and all(len(v) == 3 for v in per_day.values())
     assert per_day["batch"][0] == pytest.approx(per_day["incremental"][0])
+
+
+def test_labelnames_holding_arrays_are_refused_not_crashed():
+    """A damaged trial file whose p.labelnames holds empty arrays (found by byte fuzzing):
+    one DataFormatError, not numpy's 'truth value of an empty array is ambiguous'."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from deltacl.data.flexemg import _check_labelnames
+    from deltacl.errors import DataFormatError
+
+    names = np.empty(4, dtype=object)
+    for i in range(4):
+        names[i] = np.array([])
+    with pytest.raises(DataFormatError, match="p.labelnames"):
+        _check_labelnames(Path("trial.mat"), SimpleNamespace(labelnames=names, _fieldnames=["labelnames"]))
