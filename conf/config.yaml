@@ -29,3 +29,4 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  output_subdir: null   # deltacl writes .hydra/ itself once the run folder accepted the run (a refused re-run keeps the record)

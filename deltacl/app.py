@@ -10,6 +10,8 @@ results of other settings: see :mod:`deltacl.scenarios.run_folder`).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
 import sys
@@ -44,10 +46,10 @@ def available(group: str) -> list[str]:
 
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     """Instantiate, validate and run the configured study; returns the summary."""
-    from deltacl.export.settings import check_export_settings
+    from deltacl.export.settings import check_export_against_data, check_export_settings
     from deltacl.learners import RLSC
     from deltacl.learners.memory import check_memory
-    from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_fingerprint
+    from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
     from deltacl.signal.normalize import NORM_SOURCES
 
     if "scenario" not in cfg or cfg.scenario is None:
@@ -72,15 +74,21 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if cfg.export.enabled and not isinstance(learner, RLSC):
         raise ConfigError("export.enabled", "an RLSC-family learner (learner=rlsc or rf_rlsc: the controller updates on the device)", learner_name)
     check_memory(learner, *expected_sizes(cfg, scenario))  # again with the data's sizes in run_study
+    if selection is not None:  # grid values, fold rule, the largest grid point's memory
+        selection.check(learner_name, base_params(cfg.learner), *expected_sizes(cfg, scenario), calibration_repetitions=scenario.calibration_repetitions)
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
     with RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
         check_fingerprint(run_dir, OmegaConf.to_container(cfg, resolve=True))
         dataset = build("dataset", cfg.dataset)
+        check_data_fingerprint(run_dir, data_fingerprint(getattr(dataset, "root", None)))  # same recordings as the results here
         if fs is None or powerline is None:  # read from the data (the folder format): check before any filtering
             chain.check(float(dataset.fs), dataset.powerline)
+        if cfg.export.enabled:  # what the controller needs of these recordings, before the study
+            check_export_against_data(*chain.window_samples(float(dataset.fs)), cfg.export.get("safe_gesture"), getattr(dataset, "class_names", None))
         atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+        write_hydra_record(run_dir, cfg)
         return _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_name, norm_source)
 
 
@@ -129,6 +137,22 @@ def build(group: str, node: DictConfig):
         if isinstance(cause, (ValueError, TypeError)):
             raise DeltaclError(f"{group} ({node.get('_target_')}): {cause}") from None
         raise
+
+
+def write_hydra_record(run_dir: Path, cfg: DictConfig) -> None:
+    """Hydra's record of the run (``.hydra/config.yaml``, ``overrides.yaml``, ``hydra.yaml``),
+    written only once the run folder accepted this run (``hydra.output_subdir: null`` keeps
+    Hydra from writing it first, so a refused re-run cannot overwrite the record of the results)."""
+    from deltacl.scenarios.run_folder import atomic_write_text, ensure_folder
+
+    try:
+        hydra_cfg = HydraConfig.get()
+    except ValueError:  # called outside a Hydra app (tests, the API)
+        return
+    folder = ensure_folder(run_dir / ".hydra")
+    atomic_write_text(folder / "config.yaml", OmegaConf.to_yaml(cfg))
+    atomic_write_text(folder / "overrides.yaml", OmegaConf.to_yaml(hydra_cfg.overrides.task))
+    atomic_write_text(folder / "hydra.yaml", OmegaConf.to_yaml(OmegaConf.create({"hydra": OmegaConf.to_container(hydra_cfg, resolve=False)})))
 
 
 def expected_sizes(cfg: DictConfig, scenario) -> tuple[int, int]:
@@ -226,10 +250,48 @@ def run_reporting(cfg: DictConfig, run_dir: Path) -> int:
     return 0
 
 
+#: jobs of a multirun sweep that this process ran and that were refused (their error lines
+#: are printed and kept in ``<job folder>/error.txt``); the sweep exits 2 after all of them
+FAILED_JOBS: list[str] = []
+
+
 def _main(cfg: DictConfig) -> None:
-    status = run_reporting(cfg, Path(HydraConfig.get().runtime.output_dir))
+    from hydra.types import RunMode
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    if hydra_cfg.mode != RunMode.MULTIRUN:
+        status = run_reporting(cfg, run_dir)
+        if status:
+            sys.exit(status)
+        return
+    # a sweep: one refused job must not drop the jobs after it (each job is checked on its own)
+    captured = io.StringIO()
+    with contextlib.redirect_stderr(Tee(sys.stderr, captured)):
+        status = run_reporting(cfg, run_dir)
     if status:
-        sys.exit(status)
+        lines = [line for line in captured.getvalue().splitlines() if line.startswith("deltacl: error:")]
+        try:
+            (run_dir / "error.txt").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        except OSError:
+            pass  # the error line is on stderr already
+        FAILED_JOBS.append(f"job {hydra_cfg.job.num} ({run_dir})")
+
+
+class Tee(io.TextIOBase):
+    """A text stream writing to several streams (the error line to stderr and to the job's record)."""
+
+    def __init__(self, *streams) -> None:
+        self.streams = streams
+
+    def write(self, text: str) -> int:
+        for stream in self.streams:
+            stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        for stream in self.streams:
+            stream.flush()
 
 
 def check_output_dirs(argv: list[str]) -> None:
@@ -260,6 +322,9 @@ def main() -> None:
         print(f"deltacl: error: {exc}", file=sys.stderr)
         sys.exit(2)
     hydra.main(config_path=str(config_dir()), config_name="config", version_base="1.3")(_main)()
+    if FAILED_JOBS:  # the sweep ran every job; report the refused ones once more and fail
+        print(f"deltacl: error: {len(FAILED_JOBS)} sweep job(s) refused: {', '.join(FAILED_JOBS)} (see error.txt in each)", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -123,8 +123,9 @@ class Recording:
             raise DataFormatError(src, "repetitions", "repetition indices >= 0", int(self.repetitions.min()))
         if not (self.fs > 0):
             raise DataFormatError(src, "fs", "a sampling rate > 0 Hz", self.fs)
-        if self.powerline is not None and not (0 < self.powerline < self.fs / 2):
-            raise DataFormatError(src, "powerline", f"a mains frequency in (0, fs/2 = {self.fs / 2})", self.powerline)
+        # > 0 only: whether a notch at it is possible (below fs/2) is the signal chain's to say
+        if self.powerline is not None and not (0 < self.powerline < float("inf")):
+            raise DataFormatError(src, "powerline", "a mains frequency > 0 Hz", self.powerline)
         starts = tuple(int(s) for s in self.run_starts)
         if not starts or starts[0] != 0 or any(b <= a for a, b in zip(starts, starts[1:])) or starts[-1] >= n:
             raise DataFormatError(src, "run_starts", f"strictly increasing sample indices starting at 0, below {n}", starts[:8])

@@ -54,3 +54,23 @@ def check_export_settings(setting: object, n_vote: object, dtype: object, scenar
     if setting not in scenario_settings:
         raise ConfigError("export.setting", f"a setting the scenario runs (scenario.settings = {list(scenario_settings)})", setting)
     check_controller_settings(n_vote, dtype, fault_limit, safe_gesture)
+
+
+def check_export_against_data(window: int, hop: int, safe_gesture: Any, class_names: Sequence[str] | None) -> None:
+    """What an export needs of the recordings, checked once their rate and classes are known
+    (before the study): the RMS window a whole number of hops (the controller streams RMS by
+    hop-long blocks) and a safe gesture among the classes."""
+    if window % hop != 0:
+        raise ConfigError(
+            "preprocessing.chain.window_ms",
+            f"a window that is a whole number of hops for the exported controller (here {window} and {hop} samples)",
+            window,
+        )
+    if class_names is None or safe_gesture is None:
+        return
+    names = list(class_names)
+    if isinstance(safe_gesture, str) and safe_gesture not in names and not safe_gesture.isdigit():
+        raise ConfigError("export.safe_gesture", f"a label index or one of the class names {names}", safe_gesture)
+    index = int(safe_gesture) if not isinstance(safe_gesture, str) or safe_gesture.isdigit() else names.index(safe_gesture)
+    if not 0 <= index < len(names):
+        raise ConfigError("export.safe_gesture", f"a label in [0, {len(names) - 1}] ({names})", safe_gesture)

@@ -351,7 +351,9 @@ class DeferredFactor:
 
         Like :func:`rank_k_update`, but reuses the Gram this object keeps (no ``R^T R``
         once it is known, e.g. from ``gram=`` or an earlier fold) and keeps the new one.
-        Pending samples are included. Returns the new upper factor ``(m, m)``.
+        Pending samples are included. Returns the new upper factor ``(m, m)``. All or
+        nothing: when the new Gram is not positive definite (e.g. samples whose squares
+        overflow) it raises ``FloatingPointError`` and the state is exactly as before.
         """
         gram = self.gram
         if gram is None and self.count == 0 and self.scale == 1.0:
@@ -359,10 +361,10 @@ class DeferredFactor:
         return self._refactor(add_gram_upper(self._current_gram(), x, beta))
 
     def _current_gram(self) -> torch.Tensor:
-        """``s (A0 + U^T U)`` (upper triangle), in the kept Gram's storage when there is one."""
+        """``s (A0 + U^T U)`` (upper triangle), in new storage: the kept Gram is only replaced
+        once the re-factorization of the result has succeeded (:meth:`_refactor`)."""
         gram = self.gram
-        if gram is None:
-            gram = gram_upper(self.r0)
+        gram = gram_upper(self.r0) if gram is None else gram.clone()
         if self.count > 0:
             add_gram_upper(gram, self.samples[: self.count])
         if self.scale != 1.0:
@@ -370,7 +372,7 @@ class DeferredFactor:
         return gram
 
     def _refactor(self, gram: torch.Tensor) -> torch.Tensor:
-        """Start afresh from ``A0 = gram``: ``R0 = chol(gram)``, empty buffer."""
+        """Start afresh from ``A0 = gram``: ``R0 = chol(gram)``, empty buffer (nothing changes if it raises)."""
         self.r0 = cholesky_upper(gram)
         self.gram = gram
         self.inverse = None  # recomputed from the new R0 at the next push, not accumulated

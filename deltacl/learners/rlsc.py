@@ -335,6 +335,12 @@ class RLSC(Learner):
         # checkpoints written before the intercept existed hold the paper's form (no bias)
         self.fit_intercept = bool(state["fit_intercept"]) if "fit_intercept" in state else False
         self._load_feature_map(state)
+        m = self.n_outputs
+        if tuple(state["factor"].shape) != (m, m) or state["targets"].shape[0] != m or state["weights"].shape[0] != m:
+            raise ValueError(
+                f"{type(self).__name__}.load_state_dict: factor {tuple(state['factor'].shape)}, targets {tuple(state['targets'].shape)} "
+                f"and weights {tuple(state['weights'].shape)} must have m = {m} rows (fit_intercept = {self.fit_intercept})"
+            )
         self.n_seen = int(state["n_seen"])
         self.classes = state["classes"].to(torch.int64).clone()
         gram = state.get("gram")

@@ -40,6 +40,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import hashlib
 import io
 import json
 import os
@@ -279,6 +280,59 @@ def check_fingerprint(run_dir: str | os.PathLike, config: dict) -> None:
     diff = differences(stored_config, current["config"])
     if diff:
         raise RunFolderError(f"{run_dir} holds results of other settings: {'; '.join(diff)}; {fresh}")
+
+
+#: bytes of each recording file that identify its content: the first, middle and last block
+DATA_SAMPLE_BYTES = 1 << 16
+
+
+def data_fingerprint(root: str | os.PathLike | None) -> dict[str, str]:
+    """``{relative path: digest}`` of every (non-hidden) file under a dataset's ``root``.
+
+    The digest is sha256 of the size and three 64 KiB samples of the content (start, middle,
+    end): cheap for a whole study's recordings, independent of mtimes (a regenerated synthetic
+    cache or a copied folder keeps it), and changed by any edit that moves the size or touches
+    a sampled block. ``{}`` without a root (data that are not files).
+
+    Example:
+        >>> import tempfile; folder = Path(tempfile.mkdtemp()); _ = (folder / "S1").mkdir()
+        >>> _ = (folder / "S1" / "day1.npz").write_bytes(b"emg")
+        >>> list(data_fingerprint(folder))
+        ['S1/day1.npz']
+    """
+    if root is None or not Path(root).is_dir():
+        return {}
+    root = Path(root)
+    out = {}
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and not any(part.startswith(".") for part in p.relative_to(root).parts)):
+        size = path.stat().st_size
+        digest = hashlib.sha256(str(size).encode())
+        with open(path, "rb") as f:
+            for offset in sorted({0, max(0, size // 2 - DATA_SAMPLE_BYTES // 2), max(0, size - DATA_SAMPLE_BYTES)}):
+                f.seek(offset)
+                digest.update(f.read(DATA_SAMPLE_BYTES))
+        out[str(path.relative_to(root))] = digest.hexdigest()[:16]
+    return out
+
+
+def check_data_fingerprint(run_dir: str | os.PathLike, data: dict[str, str]) -> None:
+    """Record the recordings' :func:`data_fingerprint` in the run folder's fingerprint, or refuse
+    a folder whose results came from other recordings (files added, removed or changed)."""
+    run_dir = Path(run_dir)
+    path = run_dir / FINGERPRINT
+    stored = json.loads(path.read_text(encoding="utf-8"))
+    if "data" in stored and has_results(run_dir):
+        old = stored["data"]
+        changed = sorted(k for k in set(old) | set(data) if old.get(k) != data.get(k))
+        if changed:
+            shown = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
+            raise RunFolderError(
+                f"{run_dir} holds results of other recordings (dataset.root): {len(changed)} file(s) added, removed or changed ({shown}); "
+                f"start fresh with another hydra.run.dir, or delete {run_dir}"
+            )
+        return
+    stored["data"] = data
+    atomic_write_text(path, json.dumps(stored, indent=2, sort_keys=True))
 
 
 @contextlib.contextmanager

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -196,8 +197,9 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
     stem = f"{subject}__day{first_day}__{config.learner_name}"
     chosen_file = folder / f"{stem}.json"
     if chosen_file.is_file():
-        record = json.loads(chosen_file.read_text())
-        return record["chosen"], record
+        record = read_stored_selection(chosen_file)
+        if record is not None:
+            return record["chosen"], record
     ensure_folder(folder)
     cal = first.calibration
     result = config.selection.select(config.learner_name, config.base_params, cal.x, cal.y, cal.repetitions)
@@ -279,6 +281,25 @@ def hyperparameters_from_rows(rows: list[dict]) -> dict:
         decoded = sorted((json.loads(v) for v in seen), key=lambda v: (str(type(v)), v) if isinstance(v, (int, float, str)) else (str(type(v)), json.dumps(v)))
         out[key] = decoded[0] if len(decoded) == 1 else decoded
     return out
+
+
+def read_stored_selection(path: Path) -> dict | None:
+    """The selection an earlier run stored, or ``None`` after moving a damaged one to
+    ``selection/corrupt/`` with a warning (the selection is then made again, like a corrupt part)."""
+    import warnings
+
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if isinstance(record, dict) and isinstance(record.get("chosen"), dict):
+            return record
+        problem = "no 'chosen' mapping"
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        problem = f"unreadable ({type(exc).__name__}: {exc})"
+    corrupt = ensure_folder(path.parent / "corrupt")
+    target = corrupt / path.name
+    os.replace(path, target)
+    warnings.warn(f"{path}: stored selection {problem}; moved to {target} and selecting again", stacklevel=2)
+    return None
 
 
 def selected_from_files(folder: Path) -> list[dict]:

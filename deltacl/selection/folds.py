@@ -121,7 +121,7 @@ def segment_block_folds(labels: torch.Tensor, repetitions: torch.Tensor, n_folds
             and sizes.
     """
     if int(n_folds) != n_folds or n_folds < 2:
-        raise ConfigError("selection.folds", "an integer >= 2", n_folds)
+        raise ConfigError("selection.n_folds", "an integer >= 2", n_folds)
     if int(gap) != gap or gap < 0:
         raise ConfigError("selection.gap", "an integer >= 0", gap)
     n_folds, gap = int(n_folds), int(gap)

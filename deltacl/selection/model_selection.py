@@ -185,7 +185,7 @@ class ModelSelection:
             from deltacl.learners import registry
 
             raise ConfigError("learner", f"a registered learner to select, one of {sorted(registry())}", learner_name)
-        self._check_grid_keys(learner_name, cls, grid)
+        self.check(learner_name, base, n_inputs=int(x.shape[1]) if x.ndim == 2 else None, n_train=int(x.shape[0]))
         x, y, repetitions = _check_data(x, y, repetitions)
         plan = self.plan_folds(y, repetitions)
         options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol, "tie_break": self.tie_break}
@@ -214,6 +214,38 @@ class ModelSelection:
         x, y, repetitions = _check_data(x, y, repetitions)
         with torch_threads(self.threads):
             return feature_count_study(x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
+
+    def check(self, learner_name: str, base_params: Mapping[str, Any], n_inputs: int | None = None, n_train: int | None = None, calibration_repetitions: int | None = None) -> None:
+        """Everything about this selection that the config alone decides, before any data:
+        grid keys and values (each value builds the learner; a refusal names
+        ``selection.grids.<learner>.<key>``), the fold rule against the calibration
+        repetitions, and, given the sizes, the memory of the largest grid point."""
+        if self.fold_rule == "segments" and calibration_repetitions is not None and calibration_repetitions < 2:
+            raise ConfigError(
+                "selection.folds",
+                f"'blocks' with scenario.calibration_repetitions = {calibration_repetitions} (segment-out folds hold out whole repetitions: every class needs 2+)",
+                self.fold_rule,
+            )
+        grid = self.grid_for(learner_name)
+        if not grid:
+            return
+        cls = learner_class(learner_name)
+        if cls is None:
+            return
+        self._check_grid_keys(learner_name, cls, grid)
+        base = base_params_from_config(base_params)
+        for key, values in grid.items():
+            for value in values:
+                try:
+                    cls(**{**base, key: value})
+                except (ValueError, TypeError) as exc:
+                    raise ConfigError(f"selection.grids.{learner_name}.{key}", f"values {cls.__name__} accepts ({exc})", value) from None
+        memory_key = getattr(cls, "memory_key", None)
+        if n_inputs is not None and n_train is not None and memory_key in grid:
+            from deltacl.learners.memory import check_memory
+
+            largest = cls(**{**base, memory_key: max(grid[memory_key])})
+            check_memory(largest, n_inputs, n_train, key=f"selection.grids.{learner_name}.{memory_key}")
 
     @staticmethod
     def _check_grid_keys(learner_name: str, cls: type, grid: Mapping[str, Any]) -> None:

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from deltacl.errors import ConfigError
 from deltacl.learners.base import one_hot
 from deltacl.learners.rf_rlsc import RFRLSC
 from deltacl.learners.rlsc import RLSC
@@ -208,9 +209,9 @@ def rlsc_grid_search(
     start = time.perf_counter()
     base = dict(base_params)
     lams = [float(v) for v in grid["lam"]] if "lam" in grid else [float(_CLASSES[learner_name](**base).lam)]
-    bad = [v for v in lams if not v > 0]
+    bad = [v for v in lams if not 0 < v < float("inf")]
     if bad:
-        raise ValueError(f"rlsc_fast: lam (lambda) must be > 0, got {bad}")
+        raise ConfigError(f"selection.grids.{learner_name}.lam", "finite lambdas > 0", bad)
     lam_t = torch.tensor(lams, dtype=_F64)
     others = {k: v for k, v in grid.items() if k != "lam"}
     accuracies: dict[tuple, np.ndarray] = {}

@@ -190,7 +190,10 @@ def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner
         raise ValueError("choose: no grid points")
     scores = np.array([r.score for r in rows])
     if np.isnan(scores).all():
-        raise ValueError("choose: every grid point scored NaN" + (f" ({rows[0].note})" if rows[0].note else ""))
+        raise UnsupportedSetting(
+            f"selection.grids.{learner_name}: no grid point could be scored on this calibration split"
+            + (f" (e.g. {rows[0].note.removeprefix('skipped: ')})" if rows[0].note else "")
+        )
     best = np.nanmax(scores)
     tied = [i for i, s in enumerate(scores) if s >= best - tol]
 

@@ -85,20 +85,21 @@ class SignalChain:
             90 Hz at 200 Hz; resolved per recording) or ``None`` (high-pass only).
         window_ms, hop_ms: RMS window length and increment in milliseconds.
         round_to_samples: round ``window_ms``/``hop_ms`` to whole samples at the recording's
-            rate (e.g. 200 ms at 512 Hz = 102.4 -> 102 samples = 199.2 ms); the values used
-            are in every result row (:meth:`effective_ms`). ``False``: refuse such a rate.
+            rate (e.g. at 512 Hz the hop 25.6 -> 26 samples, the window 102.4 -> 104 = 4 hops); the values used
+            are in every result row (:meth:`effective_ms`); see :meth:`window_samples`.
+            ``False``: refuse such a rate.
         block: block length of the filter recursion (speed only; results do not depend on it).
 
     Example:
         >>> chain = SignalChain(band_high="auto")
         >>> chain.band_edges(2000.0), chain.band_edges(200.0)
         ((20.0, 500.0), (20.0, 90.0))
-        >>> chain.window_samples(512.0), chain.effective_ms(512.0)
-        ((102, 26), (199.21875, 50.78125))
+        >>> chain.window_samples(512.0), chain.effective_ms(512.0)  # the window a whole number of hops
+        ((104, 26), (203.125, 50.78125))
         >>> SignalChain(round_to_samples=False).window_samples(512.0)
         Traceback (most recent call last):
         ...
-        deltacl.errors.ConfigError: preprocessing.chain.window_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz (or preprocessing.chain.round_to_samples=true), got '200.0 ms = 102.4 samples'
+        deltacl.errors.ConfigError: preprocessing.chain.hop_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz (or preprocessing.chain.round_to_samples=true), got '50.0 ms = 25.6 samples'
     """
 
     def __init__(
@@ -172,17 +173,32 @@ class SignalChain:
         return None if powerline is None else float(powerline)
 
     def window_samples(self, fs: float) -> tuple[int, int]:
-        """``(window, hop)`` in samples at ``fs``: whole numbers, or rounded with ``round_to_samples``."""
+        """``(window, hop)`` in samples at ``fs``: whole numbers, or rounded with ``round_to_samples``.
+
+        Rounding rounds the hop, then the window to the nearest whole number of hops when that
+        is within :data:`MAX_ROUNDING` (the device streams RMS by hop-long blocks, so the
+        exported controller needs ``window % hop == 0``; e.g. 512 Hz: 26 and 104 samples), else
+        to the nearest sample. Lengths already whole at ``fs`` are kept as they are, unless
+        the hop was rounded (250 Hz: hop 12.5 -> 12, window 50 -> 48 samples).
+        """
         out = []
-        for name, ms in (("window_ms", self.window_ms), ("hop_ms", self.hop_ms)):
+        for name, ms in (("hop_ms", self.hop_ms), ("window_ms", self.window_ms)):
             samples = ms * fs / 1000.0
             whole = int(round(samples))
             off = abs(samples - whole)
             if whole < 1 or (off > 1e-9 and not self.round_to_samples) or off > MAX_ROUNDING * samples:
                 hint = f" (or {KEY}.round_to_samples=true)" if not self.round_to_samples else f" (rounding would change it by more than {MAX_ROUNDING:.0%})"
                 raise ConfigError(f"{KEY}.{name}", f"a whole number (>= 1) of samples at fs = {fs} Hz{hint}", f"{ms} ms = {samples:.6g} samples")
+            if name == "window_ms" and (off > 1e-9 or hop_rounded):
+                hop = out[0]
+                multiple = max(1, int(round(samples / hop))) * hop
+                if abs(samples - multiple) <= MAX_ROUNDING * samples:
+                    whole = multiple
+            if name == "hop_ms":
+                hop_rounded = off > 1e-9
             out.append(whole)
-        return out[0], out[1]
+        hop, window = out
+        return window, hop
 
     def effective_ms(self, fs: float) -> tuple[float, float]:
         """``(window_ms, hop_ms)`` actually used at ``fs`` (after rounding to whole samples)."""

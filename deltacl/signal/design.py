@@ -30,7 +30,7 @@ CHAIN = "preprocessing.chain"
 def design_notch(freq: float, quality: float, fs: float, freq_key: str = "dataset.powerline", quality_key: str = f"{CHAIN}.notch_quality") -> np.ndarray:
     """``(1, 6)`` SOS of a second-order IIR notch at ``freq`` Hz (``scipy.signal.iirnotch``)."""
     if not 0 < freq < fs / 2:
-        raise ConfigError(freq_key, f"a notch (mains) frequency in (0, fs/2 = {fs / 2} Hz)", freq)
+        raise ConfigError(freq_key, f"a notch (mains) frequency in (0, fs/2 = {fs / 2} Hz), or no notch ({quality_key}=null)", freq)
     if isinstance(quality, bool) or not 0 < quality < float("inf"):
         raise ConfigError(quality_key, "a finite quality factor > 0 (null disables the notch)", quality)
     b, a = scipy.signal.iirnotch(freq, quality, fs=fs)

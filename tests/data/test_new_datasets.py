@@ -58,7 +58,7 @@ def later_day_incremental(run_dir: Path) -> float:
     "fs, channels, window_ms, hop_ms",
     [
         (200.0, 8, 200.0, 50.0),
-        (512.0, 8, 102 / 512 * 1000, 26 / 512 * 1000),  # 102.4 and 25.6 samples, rounded
+        (512.0, 8, 104 / 512 * 1000, 26 / 512 * 1000),  # 102.4 and 25.6 samples: hop 26, window 4 hops
         pytest.param(1000.0, 64, 200.0, 50.0, marks=pytest.mark.slow),
     ],
 )
@@ -108,5 +108,5 @@ def test_rounding_off_refuses_a_rate_without_whole_samples_before_any_work(tmp_p
     root = write_study(tmp_path / "study", 512.0, 8, hold_s=1.0, days=2)
     result = deltacl(tmp_path / "run", f"dataset.root={root}", "preprocessing.chain.round_to_samples=false", "logger=none")
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert result.stderr.startswith("deltacl: error: preprocessing.chain.window_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz")
+    assert result.stderr.startswith("deltacl: error: preprocessing.chain.hop_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz")
     assert not (tmp_path / "run" / "results.csv").exists()

@@ -78,7 +78,9 @@ def test_window_must_be_whole_samples_unless_rounding_is_on():
         SignalChain(hop_ms=50.3, round_to_samples=False).window_samples(1000.0)
     chain = SignalChain(hop_ms=50.3)  # the default rounds, and says what it used
     assert chain.window_samples(1000.0) == (200, 50) and chain.effective_ms(1000.0) == (200.0, 50.0)
-    assert SignalChain().window_samples(512.0) == (102, 26)
+    assert SignalChain().window_samples(512.0) == (104, 26)  # the hop rounded, the window a whole number of hops
+    assert SignalChain().window_samples(250.0) == (48, 12) and SignalChain().window_samples(2048.0) == (408, 102)
+    assert SignalChain(window_ms=150.0, hop_ms=40.0).window_samples(1000.0) == (150, 40)  # whole lengths kept as set
     with pytest.raises(ConfigError, match=r"preprocessing\.chain\.window_ms"):
         SignalChain(window_ms=0.5).window_samples(200.0)  # rounds to 0 samples
 
