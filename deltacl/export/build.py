@@ -225,8 +225,9 @@ def controller_from_checkpoint(
 
 
 # -- saving, the manifest, verified loading -----------------------------------------------------
-def metadata(controller: Controller, source: Path) -> dict:
+def metadata(controller: Controller, source: Path, export_format: str = "torchscript") -> dict:
     return {
+        "export_format": export_format,
         "fs": controller.fs,
         "n_channels": controller.n_channels,
         "window": controller.window,
@@ -250,14 +251,14 @@ def manifest_path(path: str | Path) -> Path:
     return path.with_name(path.name + MANIFEST_SUFFIX)
 
 
-def manifest(controller: Controller, data: bytes, source: Path) -> dict:
+def manifest(controller: Controller, data: bytes, source: Path, export_format: str = "torchscript") -> dict:
     """What the manifest records: the file's sha256 and size, and the setup it was built for."""
     return {
         "format": MANIFEST_FORMAT,
         "file": None,  # filled in by save_controller (the name, not the folder: files move)
         "sha256": hashlib.sha256(data).hexdigest(),
         "size_bytes": len(data),
-        **metadata(controller, source),
+        **metadata(controller, source, export_format),
         "n_classes": len(controller.class_names),
     }
 
@@ -328,6 +329,9 @@ def load_controller(path: str | Path, fs: float | None = None, n_channels: int |
                 "a controller is code: load only one from a trusted source)", digest,
             )
         _check_setup(path, record, fs, n_channels)
+        if record.get("export_format", "torchscript") != "torchscript":
+            raise DataFormatError(path, "export_format", "a TorchScript controller (load an 'export' or 'aoti' package with "
+                                  "deltacl.export.formats.load_exported)", record.get("export_format"))
     extra = {METADATA: ""}
     try:
         module = torch.jit.load(io.BytesIO(data), _extra_files=extra)
