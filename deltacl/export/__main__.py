@@ -1,4 +1,4 @@
-"""``python -m deltacl.export <run folder or checkpoint> --out controller.pt``."""
+"""``python -m deltacl.export <run folder or checkpoint> --out controller.pt [--format torchscript|export|aoti]``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import warnings
 import torch
 
 from deltacl.errors import DeltaclError
-from deltacl.export.build import controller_from_checkpoint, find_checkpoint, manifest_path, save_controller
+from deltacl.export.build import controller_from_checkpoint, find_checkpoint, manifest_path
+from deltacl.export.formats import FORMATS, SUFFIX, save_exported
 from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE
 from deltacl.export.settings import EXPORT_DTYPES, EXPORT_SETTINGS, check_n_vote
 
@@ -24,7 +25,9 @@ def n_vote_argument(text: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m deltacl.export", description=__doc__)
     parser.add_argument("source", help="a run folder (its checkpoints/) or one checkpoint .pt file")
-    parser.add_argument("--out", default="controller.pt", help="where to write the TorchScript controller")
+    parser.add_argument("--out", default=None, help="where to write the controller (default controller.pt, or controller.pt2 for export / aoti)")
+    parser.add_argument("--format", default="torchscript", choices=list(FORMATS),
+                        help="torchscript (default): a TorchScript .pt; export: a torch.export .pt2 package; aoti: AOTInductor-compiled .pt2 (needs a C++ compiler)")
     parser.add_argument("--setting", default="incremental", choices=list(EXPORT_SETTINGS), help="which stream's final model")
     parser.add_argument("--subject", default=None, help="subject to export when the run holds several")
     parser.add_argument("--n-vote", type=n_vote_argument, default=5, help="majority vote over this many recent decisions")
@@ -34,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--safe-gesture", default=str(DEFAULT_SAFE_GESTURE),
                         help="label index or class name the hand falls back to while the window holds a fault (default %(default)s = rest)")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = "controller" + SUFFIX[args.format]
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -42,8 +47,10 @@ def main(argv: list[str] | None = None) -> int:
             controller = controller_from_checkpoint(
                 ckpt, n_vote=args.n_vote, dtype=getattr(torch, args.dtype), fault_limit=args.fault_limit, safe_gesture=args.safe_gesture
             )
-            out = save_controller(controller, args.out, ckpt)
+            out = save_exported(controller, args.out, args.format, ckpt)
         for w in caught:
+            if "/torch/" in w.filename or w.filename.endswith("copyreg.py"):
+                continue  # torch.export / inductor internals (deprecations inside torch), not the user's concern
             print(f"warning: {w.message}", file=sys.stderr)
     except DeltaclError as exc:
         print(f"deltacl.export: error: {exc}", file=sys.stderr)
@@ -52,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"deltacl.export: error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     size = out.stat().st_size
-    print(f"controller written to {out} ({size / 1e6:.2f} MB) from {ckpt}; manifest {manifest_path(out)}")
+    print(f"controller written to {out} ({args.format}, {size / 1e6:.2f} MB) from {ckpt}; manifest {manifest_path(out)}")
     print(f"  fs {controller.fs} Hz, {controller.n_channels} channels, window {controller.window} / hop {controller.hop} samples, "
           f"vote over {controller.n_vote}, classes {controller.class_names}")
     print(f"  faults: |sample| > {controller.fault_limit:g} or non-finite is held; safe gesture {controller.class_names[controller.safe_gesture]}")

@@ -16,3 +16,9 @@ add_executable(stream_controller stream_controller.cpp)
 target_compile_options(stream_controller PRIVATE ${TORCH_CXX_FLAGS})
 target_link_libraries(stream_controller PRIVATE "${TORCH_LIBRARIES}")
 set_target_properties(stream_controller PROPERTIES CXX_STANDARD 17 CXX_STANDARD_REQUIRED ON)
+
+# The AOTInductor package (python -m deltacl.export --format aoti): torch::inductor::AOTIModelPackageLoader.
+add_executable(stream_aoti stream_aoti.cpp)
+target_compile_options(stream_aoti PRIVATE ${TORCH_CXX_FLAGS})
+target_link_libraries(stream_aoti PRIVATE "${TORCH_LIBRARIES}")
+set_target_properties(stream_aoti PROPERTIES CXX_STANDARD 17 CXX_STANDARD_REQUIRED ON)
