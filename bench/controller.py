@@ -17,6 +17,12 @@ Three pipelines do the same work per tick on the same synthetic EMG, in the same
   (``SOSFilter.causal`` on the 100 new samples, RMS over the last 400 filtered samples,
   ``MinMaxStats.apply``, ``RandomFourierFeatures``, scores, a ``Counter`` majority vote).
 
+A second table compares the deployment formats of the same controller side by side
+(``torchscript``, ``export``: the torch.export package run by ``ep.module()``, ``aoti``: the
+AOTInductor package, all through :func:`deltacl.export.formats.load_exported`): tick p50/p99,
+the daily update, file size, load time (verify + load, in this process) and the first tick's
+latency after loading. ``--formats`` picks which (``aoti`` compiles C++, ~40 s).
+
 The model is synthetic: an RF-RLSC fitted on random normalized features (so the factor and
 targets have the real shapes and conditioning), normalized with the min-max statistics of
 the synthetic day's calibration windows. The garbage collector is off while timing, so the
@@ -42,6 +48,7 @@ import numpy as np
 import torch
 
 from deltacl.export.build import save_controller
+from deltacl.export.formats import FORMATS, SUFFIX, load_exported, save_exported
 from deltacl.export.controller import Controller
 from deltacl.learners import RFRLSC
 from deltacl.learners.random_features import RandomFourierFeatures
@@ -325,7 +332,58 @@ def footprint_rows(path: Path, scripted) -> list[Row]:
     return rows
 
 
-def run_benchmark(n_features: int = 500, ticks: int = 2000, warmup: int = 200, repeats: int = 20, seed: int = 0, profile: bool = False) -> tuple[list[Row], dict]:
+@dataclass
+class FormatRow:
+    """One deployment format, measured on the same controller, blocks and calibration data."""
+
+    format: str
+    tick_p50_us: float
+    tick_p99_us: float
+    update_ms: float
+    file_bytes: int
+    load_ms: float
+    first_tick_us: float
+    export_s: float
+    agreement: float
+
+
+def format_rows(eager: Controller, blocks: Sequence[torch.Tensor], warmup: int, features: torch.Tensor, labels: torch.Tensor,
+                repeats: int, formats: Sequence[str] = FORMATS) -> list[FormatRow]:
+    """Export ``eager`` in each format, load it with ``load_exported`` and time it like the scripted rows."""
+    rows, reference = [], None
+    with tempfile.TemporaryDirectory() as tmp:
+        for fmt in formats:
+            t0 = time.perf_counter()
+            path = save_exported(eager, Path(tmp) / f"controller_{fmt}{SUFFIX[fmt]}", fmt)
+            export_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            controller = load_exported(path)
+            load_ms = 1e3 * (time.perf_counter() - t0)
+            with torch.no_grad():
+                t0 = time.perf_counter_ns()
+                controller.step(blocks[0])
+                first_us = (time.perf_counter_ns() - t0) / 1e3
+                controller.reset()
+                wall, _, decisions = tick_latencies(controller.step, blocks, warmup)
+                update_ms = median_ms(lambda: controller.update(features, labels), repeats)
+            reference = decisions if reference is None else reference
+            p50, p99 = percentiles_us(wall)
+            rows.append(FormatRow(fmt, p50, p99, update_ms, path.stat().st_size, load_ms, first_us, export_s,
+                                  float(np.mean(np.array(decisions) == np.array(reference)))))
+    return rows
+
+
+def format_format_table(rows: list[FormatRow]) -> str:
+    header = ("format", "tick p50", "tick p99", "daily update", "file size", "load", "first tick", "export", "same decisions")
+    body = [(r.format, f"{r.tick_p50_us:.1f} us", f"{r.tick_p99_us:.1f} us", f"{r.update_ms:.2f} ms", f"{r.file_bytes / 1e6:.2f} MB",
+             f"{r.load_ms:.0f} ms", f"{r.first_tick_us:.0f} us", f"{r.export_s:.1f} s", f"{r.agreement:.1%}") for r in rows]
+    widths = [max(len(line[i]) for line in [header, *body]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:{'<' if i == 0 else '>'}{w}}}" for i, w in enumerate(widths))
+    return "\n".join([fmt.format(*header), "  ".join("-" * w for w in widths)] + [fmt.format(*line) for line in body])
+
+
+def run_benchmark(n_features: int = 500, ticks: int = 2000, warmup: int = 200, repeats: int = 20, seed: int = 0, profile: bool = False,
+                  formats: Sequence[str] = FORMATS) -> tuple[list[Row], dict]:
     """All measurements; returns the table rows and extra facts (agreement, load, profile text)."""
     torch.set_num_threads(1)
     eager, cal_features = calibrated_controller(n_features, seed)
@@ -345,11 +403,16 @@ def run_benchmark(n_features: int = 500, ticks: int = 2000, warmup: int = 200, r
         rows += fault_rows(scripted, blocks, warmup, latencies["scripted"])
     recording = calibration_recording(eager.window, eager.hop, seed + 1)
     rows += update_rows(scripted, eager, cal_features, cal_labels, recording, repeats) + footprint
+    if formats:  # a fresh copy: the scripted rows above ran the daily update on `scripted`, not on `eager`
+        fresh, _ = calibrated_controller(n_features, seed)
+        formats_table = format_rows(fresh, blocks, warmup, cal_features, cal_labels, repeats, formats)
     facts = {
         "agreement_with_scripted": {k: float(np.mean(np.array(decisions["scripted"]) == np.array(v))) for k, v in decisions.items() if k != "scripted"},
         "load_average": _load_average(), "ticks": ticks, "warmup": warmup, "n_features": n_features,
         "threads": torch.get_num_threads(), "torch": torch.__version__,
     }
+    if formats:
+        facts["formats"] = [asdict(r) for r in formats_table]
     if profile or any(r.status == "FAIL" for r in rows if r.measure.startswith("tick")):
         with torch.no_grad():  # after the daily calibration above: other statistics, the same work per tick
             facts["profile"] = profile_scripted(scripted, blocks[:PROFILE_TICKS])
@@ -386,6 +449,9 @@ def print_report(rows: list[Row], facts: dict) -> None:
     print(format_table(rows))
     print("scripted/eager: scripted value / that row's value (< 1: the scripted controller is faster)")
     print("decision agreement with the scripted controller: " + ", ".join(f"{k} {v:.1%}" for k, v in facts["agreement_with_scripted"].items()))
+    if facts.get("formats"):
+        print("\ndeployment formats (same controller, blocks and daily update; one thread; same decisions: vs the first row):")
+        print(format_format_table([FormatRow(**r) for r in facts["formats"]]))
     if "profile" in facts:
         print(f"\nprofile of the scripted step ({min(PROFILE_TICKS, facts['warmup'] + facts['ticks'])} ticks):\n" + facts["profile"])
 
@@ -406,10 +472,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-features", type=int, default=500, help="M, random features")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--profile", action="store_true", help="print a profile of the scripted step (also printed when a tick target fails)")
+    parser.add_argument("--formats", default=",".join(FORMATS), help="deployment formats to compare, comma-separated ('' for none; aoti compiles C++)")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows and facts here")
     parser.add_argument("--strict", action="store_true", help="exit 1 when a target fails")
     args = parser.parse_args(argv)
-    rows, facts = run_benchmark(args.n_features, args.ticks, args.warmup, args.repeats, args.seed, args.profile)
+    formats = [f for f in args.formats.split(",") if f]
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown:
+        parser.error(f"--formats: unknown {unknown}; choose from {list(FORMATS)}")
+    rows, facts = run_benchmark(args.n_features, args.ticks, args.warmup, args.repeats, args.seed, args.profile, formats)
     print_report(rows, facts)
     if args.json is not None:
         args.json.write_text(json.dumps({"rows": [asdict(r) | {"status": r.status} for r in rows], "facts": facts}, indent=2))
