@@ -42,7 +42,8 @@ def test_unlabeled_samples_make_no_segment():
         (dict(repetitions=torch.tensor([0, 0, 1, 1, 0, 0, 1, -1])), "repetitions"),
         (dict(repetitions=torch.tensor([0, 1, 0, 1, 0, 0, 1, 1])), "repetitions"),
         (dict(fs=0.0), "fs"),
-        (dict(powerline=600.0), "powerline"),
+        (dict(powerline=0.0), "powerline"),
+        (dict(powerline=float("inf")), "powerline"),
         (dict(run_starts=(1,)), "run_starts"),
         (dict(run_starts=(0, 4, 4)), "run_starts"),
     ],
@@ -50,3 +51,16 @@ def test_unlabeled_samples_make_no_segment():
 def test_invalid_recordings_name_the_field(over, field):
     with pytest.raises(DataFormatError, match=f"field '{field}'"):
         rec(**over)
+
+
+def test_mains_above_nyquist_is_the_chains_to_refuse_and_only_with_a_notch(recording):
+    """A 100 Hz lab on 50 Hz mains: the recording is valid; a notch at 50 Hz is impossible."""
+    from dataclasses import replace
+
+    from deltacl.errors import ConfigError
+    from deltacl.signal.chain import SignalChain
+
+    rec = replace(recording, fs=100.0, powerline=50.0)
+    with pytest.raises(ConfigError, match=r"dataset\.powerline: .*or no notch \(preprocessing\.chain\.notch_quality=null\)"):
+        SignalChain(band_low=5.0).check(rec.fs, rec.powerline)
+    SignalChain(band_low=5.0, notch_quality=None).check(rec.fs, rec.powerline)
