@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -352,7 +352,8 @@ class FolderDataset:
         root: the study folder (one sub-folder per subject). A relative path resolves
             against the current working directory.
         subjects: subject folder names to use; ``None`` = every sub-folder (not starting with ``.``).
-        fs, powerline: expected values in Hz; ``None`` = read from the files. When given,
+        fs, powerline: expected values in Hz; ``None`` = read from the files. A configured
+            ``powerline`` also supplies the mains of day files that store none. When given,
             every file must agree (and the app can check the filters before loading).
 
     Attributes:
@@ -399,6 +400,8 @@ class FolderDataset:
     def read_days(self, subject: str) -> list[DayFile]:
         """Every day file of a subject, checked, in day order."""
         days = [read_day_file(path) for path in self.day_files(subject)]
+        if self._powerline is not None:  # dataset.powerline supplies the mains of files that do not store it
+            days = [d if d.powerline is not None else replace(d, powerline=self._powerline) for d in days]
         if all(d.date is not None for d in days):
             days.sort(key=lambda d: _date_key(d.date))  # stable: equal dates keep name order
         _check_consistent(days, self._fs, self._powerline)

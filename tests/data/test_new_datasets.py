@@ -110,3 +110,11 @@ def test_rounding_off_refuses_a_rate_without_whole_samples_before_any_work(tmp_p
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.startswith("deltacl: error: preprocessing.chain.hop_ms: expected a whole number (>= 1) of samples at fs = 512.0 Hz")
     assert not (tmp_path / "run" / "results.csv").exists()
+
+
+def test_configured_mains_fills_files_that_store_none(tmp_path):
+    from deltacl.data.folder import FolderDataset
+
+    root = write_study(tmp_path / "study", 1000.0, 4, hold_s=0.5, mains=None)
+    assert FolderDataset(root).load_subject("S01")[0].powerline is None
+    assert FolderDataset(root, powerline=50.0).load_subject("S01")[0].powerline == 50.0
