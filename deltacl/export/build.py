@@ -265,8 +265,7 @@ def manifest(controller: Controller, data: bytes, source: Path, export_format: s
 
 def save_controller(controller: Controller, out: str | Path, source: Path | None = None) -> Path:
     """Script and save ``out`` and its manifest (both written atomically, controller first)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = prepare_out_path(out)
     scripted = torch.jit.script(controller)
     buffer = io.BytesIO()
     torch.jit.save(scripted, buffer, _extra_files={METADATA: json.dumps(metadata(controller, source or out), indent=2)})
@@ -277,7 +276,21 @@ def save_controller(controller: Controller, out: str | Path, source: Path | None
     return out
 
 
+def prepare_out_path(out: str | Path) -> Path:
+    """``out`` as a path whose folder exists; a :class:`DataFormatError` naming ``out`` when it is
+    a folder or lies under a file (not the temporary file's name or a bare ``File exists``)."""
+    out = Path(out)
+    if out.is_dir():
+        raise DataFormatError(out, "--out", "a file path for the controller", "an existing folder")
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise DataFormatError(out, "--out", "a path in a folder", f"{blocking} is a file")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``path`` through a pid temp file and a rename (see :func:`prepare_out_path`)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "wb") as f:

@@ -106,8 +106,7 @@ def save_exported(controller: Controller, out: str | Path, export_format: str = 
         raise ExportError(f"unknown export format {export_format!r}; choose one of {list(FORMATS)}")
     if export_format == "torchscript":
         return build.save_controller(controller, out, source)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = build.prepare_out_path(out)
     meta = build.metadata(controller, source or out, export_format)
     try:
         programs = export_programs(controller)

@@ -155,3 +155,13 @@ def test_export_cli_from_a_run_folder(trained, tmp_path):
     assert result.returncode == 0, result.stderr
     assert out.is_file() and "controller written" in result.stdout
     assert "deprecated" not in result.stderr
+
+
+def test_export_out_path_that_cannot_be_a_file_is_one_clear_line(trained, tmp_path):
+    """--out an existing folder, or a path under a file: one line naming --out's path (not the temp file)."""
+    run_dir, _, _ = trained
+    (tmp_path / "a_file").write_text("x")
+    for out, why in ((tmp_path, "an existing folder"), (tmp_path / "a_file" / "c.pt", "is a file")):
+        result = subprocess.run([sys.executable, "-m", "deltacl.export", str(run_dir), "--out", str(out)], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-800:]
+        assert f"{out}: field '--out'" in result.stderr and why in result.stderr and ".tmp" not in result.stderr
