@@ -319,6 +319,26 @@ def read_manifest(path: Path) -> dict:
     return record
 
 
+def read_verified(path: Path, verify: bool, fs: float | None = None, n_channels: int | None = None) -> tuple[bytes, dict | None]:
+    """The bytes of a controller file of any format and, with ``verify``, its manifest record,
+    after checking the sha256 of exactly these bytes and the recording setup (``fs``,
+    ``n_channels``): nothing of the file is loaded (run) before this passes."""
+    if not path.is_file():
+        raise DataFormatError(path, "file", "a controller saved by python -m deltacl.export", "no such file")
+    data = path.read_bytes()
+    if not verify:
+        return data, None
+    record = read_manifest(path)
+    digest = hashlib.sha256(data).hexdigest()
+    if digest != record["sha256"]:
+        raise DataFormatError(
+            path, "sha256", f"{record['sha256']} as recorded in {manifest_path(path).name} (the file changed after export; "
+            "a controller is code: load only one from a trusted source)", digest,
+        )
+    _check_setup(path, record, fs, n_channels)
+    return data, record
+
+
 def load_controller(path: str | Path, fs: float | None = None, n_channels: int | None = None, verify: bool = True) -> torch.jit.ScriptModule:
     """``torch.jit.load`` of a controller, verified first.
 
@@ -329,19 +349,8 @@ def load_controller(path: str | Path, fs: float | None = None, n_channels: int |
     only: any file is then loaded and its code run).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "file", "a controller saved by python -m deltacl.export", "no such file")
-    data = path.read_bytes()
-    record = None
-    if verify:
-        record = read_manifest(path)
-        digest = hashlib.sha256(data).hexdigest()
-        if digest != record["sha256"]:
-            raise DataFormatError(
-                path, "sha256", f"{record['sha256']} as recorded in {manifest_path(path).name} (the file changed after export; "
-                "a controller is code: load only one from a trusted source)", digest,
-            )
-        _check_setup(path, record, fs, n_channels)
+    data, record = read_verified(path, verify, fs, n_channels)
+    if record is not None:
         if record.get("export_format", "torchscript") != "torchscript":
             raise DataFormatError(path, "export_format", "a TorchScript controller (load an 'export' or 'aoti' package with "
                                   "deltacl.export.formats.load_exported)", record.get("export_format"))

@@ -157,14 +157,8 @@ def load_exported(path: str | Path, fs: float | None = None, n_channels: int | N
     :class:`ExportedController` with the same methods and attributes.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "file", "a controller saved by python -m deltacl.export", "no such file")
-    data = path.read_bytes()
-    record = None
-    if verify:
-        record = build.read_manifest(path)
-        _check_digest(path, data, record)
-        build._check_setup(path, record, fs, n_channels)
+    data, record = build.read_verified(path, verify, fs, n_channels)
+    if record is not None:
         export_format = record.get("export_format", "torchscript")
     else:
         from torch.export.pt2_archive import is_pt2_package
@@ -187,17 +181,6 @@ def load_exported(path: str | Path, fs: float | None = None, n_channels: int | N
     if found_format == "aoti" and any(n not in contents.aoti_runners for n in PROGRAMS):
         raise DataFormatError(path, "file", f"an AOTInductor package with the models {list(PROGRAMS)}", sorted(contents.aoti_runners))
     return ExportedController(contents, meta, found_format)
-
-
-def _check_digest(path: Path, data: bytes, record: dict) -> None:
-    import hashlib
-
-    digest = hashlib.sha256(data).hexdigest()
-    if digest != record["sha256"]:
-        raise DataFormatError(
-            path, "sha256", f"{record['sha256']} as recorded in {build.manifest_path(path).name} (the file changed after export; "
-            "load only a controller from a trusted source)", digest,
-        )
 
 
 class ExportedController:
