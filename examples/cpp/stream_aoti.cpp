@@ -165,15 +165,4 @@ int run(const Options& opt) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(parse_args(argc, argv, ".pt2"));
-  } catch (const c10::Error& e) {
-    std::fflush(stdout);
-    std::cerr << "stream_aoti: error: " << e.what_without_backtrace() << "\n";
-  } catch (const std::exception& e) {
-    std::fflush(stdout);
-    std::cerr << "stream_aoti: error: " << e.what() << "\n";
-  }
-  return 1;
-}
+int main(int argc, char** argv) { return deltacl_stream::guarded_main("stream_aoti", ".pt2", argc, argv, run); }

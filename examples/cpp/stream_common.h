@@ -192,4 +192,19 @@ inline void print_tick(int64_t tick, int64_t raw, int64_t gesture, const std::ve
   std::printf("\n");
 }
 
+// main() of both programs: parse, run, and turn any error into one "<program>: error:" line (exit 1).
+template <typename Run>
+int guarded_main(const char* program, const char* kind, int argc, char** argv, Run run) {
+  try {
+    return run(parse_args(argc, argv, kind));
+  } catch (const c10::Error& e) {
+    std::fflush(stdout);
+    std::cerr << program << ": error: " << e.what_without_backtrace() << "\n";
+  } catch (const std::exception& e) {
+    std::fflush(stdout);
+    std::cerr << program << ": error: " << e.what() << "\n";
+  }
+  return 1;
+}
+
 }  // namespace deltacl_stream

@@ -116,15 +116,4 @@ int run(const Options& opt) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  try {
-    return run(parse_args(argc, argv, ".pt"));
-  } catch (const c10::Error& e) {
-    std::fflush(stdout);
-    std::cerr << "stream_controller: error: " << e.what_without_backtrace() << "\n";
-  } catch (const std::exception& e) {
-    std::fflush(stdout);
-    std::cerr << "stream_controller: error: " << e.what() << "\n";
-  }
-  return 1;
-}
+int main(int argc, char** argv) { return deltacl_stream::guarded_main("stream_controller", ".pt", argc, argv, run); }
