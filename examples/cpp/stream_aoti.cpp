@@ -118,17 +118,8 @@ int run(const Options& opt) {
       fail(opt.controller + ": the package's metadata (fs, n_channels, format) does not match its manifest " + manifest_path);
   }
 
-  const Blocks blocks = read_blocks(opt.blocks);
-  if (blocks.n_channels != n_channels)
-    fail(opt.blocks + ": the block file has " + std::to_string(blocks.n_channels) + " channels but the controller " + opt.controller +
-         " was built for " + std::to_string(n_channels) + " channels");
-  if (opt.reset_every % hop != 0)
-    fail("--reset-every " + std::to_string(opt.reset_every) + " is not a multiple of the controller's hop (" + std::to_string(hop) +
-         " samples)");
+  const Blocks blocks = read_blocks_for(opt, n_channels, hop);
   const int64_t n_ticks = blocks.n_samples / hop;
-  if (blocks.n_samples % hop != 0)
-    std::fprintf(stderr, "warning: the last %lld samples do not fill a hop of %lld samples and are ignored\n",
-                 static_cast<long long>(blocks.n_samples % hop), static_cast<long long>(hop));
 
   std::printf("# controller %s (aoti): fs %g Hz, %lld channels, hop %lld samples, %lld ticks, classes", opt.controller.c_str(), fs,
               static_cast<long long>(n_channels), static_cast<long long>(hop), static_cast<long long>(n_ticks));

@@ -192,6 +192,21 @@ inline void print_tick(int64_t tick, int64_t raw, int64_t gesture, const std::ve
   std::printf("\n");
 }
 
+// The block file, checked against the controller: same channel count, resets on tick boundaries.
+inline Blocks read_blocks_for(const Options& opt, int64_t n_channels, int64_t hop) {
+  Blocks blocks = read_blocks(opt.blocks);
+  if (blocks.n_channels != n_channels)
+    fail(opt.blocks + ": the block file has " + std::to_string(blocks.n_channels) + " channels but the controller " + opt.controller +
+         " was built for " + std::to_string(n_channels) + " channels");
+  if (opt.reset_every % hop != 0)
+    fail("--reset-every " + std::to_string(opt.reset_every) + " is not a multiple of the controller's hop (" + std::to_string(hop) +
+         " samples)");
+  if (blocks.n_samples % hop != 0)
+    std::fprintf(stderr, "warning: the last %lld samples do not fill a hop of %lld samples and are ignored\n",
+                 static_cast<long long>(blocks.n_samples % hop), static_cast<long long>(hop));
+  return blocks;
+}
+
 // main() of both programs: parse, run, and turn any error into one "<program>: error:" line (exit 1).
 template <typename Run>
 int guarded_main(const char* program, const char* kind, int argc, char** argv, Run run) {
