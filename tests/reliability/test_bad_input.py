@@ -1,6 +1,6 @@
 """Bad input, systematically: one table of (loader, fault) over DELTA, flexemg and the folder format.
 
-Every case of :data:`deltacl.reliability.FAULTS` writes a small two-subject study whose second
+Every case of :data:`deltacl.testing.faults.FAULTS` writes a small two-subject study whose second
 subject carries the fault (so the first subject's work is done before the fault is met) and
 must end in exactly one :class:`~deltacl.errors.DeltaclError` of the expected subclass that
 
@@ -26,7 +26,7 @@ from collections import Counter
 import pytest
 
 from deltacl.errors import ConfigError, DataFormatError, DeltaclError
-from deltacl.reliability import FAULTS, run_fault
+from deltacl.testing.faults import FAULTS, run_fault
 
 KINDS = {"truncated", "corrupt", "names", "shape", "dtype", "nonfinite", "labels", "class_missing", "repetitions", "fs_powerline", "window"}
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from deltacl.reliability import write_folder_study
+from deltacl.testing.fixtures import write_folder_study
 
 SCENARIO = "+scenario=days"
 #: name: (arguments, exit status, substrings the error output must contain)

@@ -16,7 +16,8 @@ from deltacl.export.__main__ import main as export_main
 from deltacl.export.settings import EXPORT_DTYPES, check_export_settings
 from deltacl.learners import registry
 from deltacl.learners.memory import check_memory
-from deltacl.reliability_runs import CLEAN, cases, construct_refused, hyperparameter_cases, numeric_hyperparameters, run_case
+from deltacl.testing.config_values import construct_refused, hyperparameter_cases, numeric_hyperparameters
+from deltacl.testing.runs import CLEAN, cases, run_case
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.runner import ragged_mean
 

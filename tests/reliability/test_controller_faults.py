@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from deltacl import reliability as rel
+from deltacl import testing as rel
 from deltacl.data.synthetic import SyntheticDelta
 from deltacl.errors import ConfigError
 from deltacl.export.build import controller_from_checkpoint, load_controller, save_controller

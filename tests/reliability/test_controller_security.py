@@ -11,7 +11,7 @@ import sys
 import pytest
 import torch
 
-from deltacl import reliability as rel
+from deltacl import testing as rel
 from deltacl.errors import DataFormatError
 from deltacl.export.build import controller_from_checkpoint, load_controller, manifest_path, save_controller
 

@@ -1,6 +1,6 @@
 """Fuzzing the loaders: mutated valid files either load as valid recordings or raise a DeltaclError.
 
-Hypothesis draws the mutations; :mod:`deltacl.reliability` applies them and loads the result
+Hypothesis draws the mutations; :mod:`deltacl.testing.fuzz` applies them and loads the result
 through the real loader (DELTA, flexemg, folder HDF5 / NPZ):
 
 * byte damage of a small valid file: byte flips anywhere or in the first 4 KiB (HDF5
@@ -16,7 +16,7 @@ Before this suite, the fuzzer found: h5py ``RuntimeError`` / ``KeyError`` / ``Va
 ``OSError`` escaping from damaged HDF5 metadata, a ``MemoryError`` (and a machine-filling
 loop) from a huge repetition index, and ``scipy.io.loadmat`` *crashing the interpreter*
 (segmentation fault) on MAT files with an invalid data type or a spurious complex flag: now
-refused by :func:`deltacl.data.flexemg.check_mat_structure` before scipy reads the file.
+refused by :func:`deltacl.data.matv5.check_mat_structure` before scipy reads the file.
 
 The default tests run ~100 examples each (a few seconds, derandomized so CI is repeatable);
 the ``slow`` ones 2000 each with fresh randomness.
@@ -30,16 +30,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from deltacl.reliability import (
-    CH,
-    FUZZ_KINDS,
-    folder_arrays,
-    folder_meta,
-    fuzz_bytes,
-    fuzz_folder_fields,
-    fuzz_labels,
-    fuzz_template,
-)
+from deltacl.testing.fixtures import CH, folder_arrays, folder_meta
+from deltacl.testing.fuzz import FUZZ_KINDS, fuzz_bytes, fuzz_folder_fields, fuzz_labels, fuzz_template
 
 FAST, SLOW = 100, 2000
 

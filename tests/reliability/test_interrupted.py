@@ -2,7 +2,7 @@
 
 The sweep is the tiny synthetic one of ``tests/scenarios/test_resume.py`` (3 days, every day
 order: 9 units of work), run in child processes forked from a clean server so that a kill
-costs no interpreter start (:func:`deltacl.reliability.kill_and_resume`).
+costs no interpreter start (:func:`deltacl.testing.interrupt.kill_and_resume`).
 
 * **SIGKILL at random points** (seeded): >= 5 kills, each after 0-2 more parts plus a random
   delay of up to one unit's time, then a final resume; ``results.csv`` must be byte-identical
@@ -28,7 +28,7 @@ import pytest
 import torch
 
 from deltacl.errors import DataFormatError
-from deltacl.reliability import (
+from deltacl.testing.interrupt import (
     SWEEP_UNITS,
     checkpoints_load,
     compare_rows,
@@ -78,7 +78,7 @@ def test_every_checkpoint_loads_as_plain_tensors(reference):
 
 def test_a_units_checkpoint_is_written_before_its_part(reference, tmp_path, monkeypatch):
     """The part marks a unit done: a kill after it must never leave the unit without its checkpoint."""
-    from deltacl.reliability import sweep
+    from deltacl.testing.interrupt import sweep
 
     seen = []
     original = ResultStore.write

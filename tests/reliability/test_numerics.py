@@ -37,7 +37,7 @@ import pytest
 import torch
 
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.reliability import forgetting_condition, one_thread, stream_data, stream_vs_batch
+from deltacl.testing.numerics import forgetting_condition, one_thread, stream_data, stream_vs_batch
 
 
 # --------------------------------------------------------------------------- (a) streaming equals batch

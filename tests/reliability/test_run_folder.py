@@ -1,4 +1,4 @@
-"""Run folder / resume (issue 11): every case of :mod:`deltacl.reliability_runs` must be clean.
+"""Run folder / resume (issue 11): every case of :mod:`deltacl.testing.runs` must be clean.
 
 Clean means: a refusal with one ``deltacl: error:`` line naming the key or path and the cause,
 before any work and with nothing half-written; or the correct result (a resume that recomputes
@@ -12,7 +12,7 @@ import os
 
 import pytest
 
-from deltacl.reliability_runs import CLEAN, cases, run_case
+from deltacl.testing.runs import CLEAN, cases, run_case
 from deltacl.scenarios.run_folder import RunFolderError, RunFolderLock, check_fingerprint, differences, remove_stale_temps
 from deltacl.scenarios.store import UnitKey
 

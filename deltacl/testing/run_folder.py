@@ -1,167 +1,33 @@
-"""Run-folder and config-value cases of the reliability harness (issue 11), as a hostile user tries them.
+"""Run-folder cases of the reliability harness (issue 11): re-runs, subject names, days, I/O, locks.
 
-Each :class:`Case` runs the application (in-process through :func:`deltacl.app.run_reporting`,
-or as the real command where the process boundary is the point: Hydra's folder creation, a
-file-size limit, two processes in one folder) and classifies what happened:
+* **re-run with other settings**: a finished folder re-run with another learner setting, seed or
+  an earlier deltacl's layout is refused naming every differing key; run-only keys resume;
+* **colliding subject names** (``Jörg`` / ``Jürg``, ``P 1`` / ``P_1``) and **ragged days**
+  (3 and 4 days): every subject's rows, per-day means over the streams that have the day;
+* **disk full / unwritable**: ENOSPC at the fsync of every kind of file a run writes, a run
+  folder that is a file or under one, EROFS, a real EFBIG under ``RLIMIT_FSIZE``: one line, no
+  temp file left, and the rerun completes with the rows of an uninterrupted run;
+* **concurrent runs**: a held lock refuses a second process, a dead owner's lock is taken over,
+  live writers' temp files are kept, the real command twice at once.
 
-* ``clean``: the expected outcome: a refusal with one ``deltacl: error:`` line naming the key or
-  path and the cause, before any work and leaving nothing half-written; or a correct result
-  (resumed, all subjects present, ragged days summarized);
-* ``traceback``: an exception other than deltacl's own, or a multi-line / missing message;
-* ``silent wrong``: exit 0 where a refusal was due, or a result that is not what it claims.
-
-``tests/reliability/test_run_folder.py`` and ``test_config_values.py`` run every case and
-require ``clean``; ``python -m deltacl.reliability`` counts them per family.
+Each function takes a work folder and returns ``(status, detail)`` (see
+:mod:`deltacl.testing.app_runs`); ``tests/reliability/test_run_folder.py`` requires ``clean``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
-import inspect
-import io
-import json
 import math
 import os
 import subprocess
 import sys
-import time
-import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-#: the small study of the issue's repros (3 days at 1 kHz, 4 repetitions of 0.5 s)
-TINY = [
-    "+scenario=days",
-    "dataset.n_days=3",
-    "dataset.fs=1000.0",
-    "dataset.repetition_s=0.5",
-    "dataset.n_repetitions=4",
-    "preprocessing.chain.band_high=450.0",
-    "learner=rlsc",
-    "logger=none",
-    "progress=false",
-]
-CLEAN, TRACEBACK, SILENT = "clean", "traceback", "silent wrong"
+from deltacl.testing.app_runs import CLEAN, SILENT, TINY, TRACEBACK, AppResult, refusal, result_rows, run_app, run_cli, temp_files
 
 
-@dataclass
-class Outcome:
-    case: str
-    family: str
-    status: str
-    detail: str = ""
-
-
-@dataclass
-class Case:
-    family: str
-    name: str
-    run: Callable[[Path], tuple[str, str]]  # workdir -> (status, detail)
-
-
-@dataclass
-class AppResult:
-    rc: int
-    stderr: str
-    summary: dict | None = None
-
-    @property
-    def error_lines(self) -> list[str]:
-        return [line for line in self.stderr.splitlines() if line.strip() and not line.startswith("warning")]
-
-
-def compose(overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
-    from deltacl.app import config_dir
-
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return hydra_compose(config_name="config", overrides=overrides)
-
-
-def run_app(run_dir: Path, overrides: list[str], cache: Path | None, base: list[str] = TINY) -> AppResult:
-    """The app in this process: exit status 0 / 2 and stderr, or a ``traceback`` (rc 1).
-
-    ``cache``: the synthetic data's folder (``None``: a dataset without one, e.g. ``folder``).
-    """
-    import warnings
-
-    import deltacl.app
-
-    run_reporting = getattr(deltacl.app, "run_reporting", None) or _report  # _report: the app before run_reporting existed
-    err = io.StringIO()
-    run_dir.mkdir(parents=True, exist_ok=True)  # Hydra creates the run folder before the app runs
-    try:
-        cfg = compose([*base, *([] if cache is None else [f"dataset.cache_dir={cache}"]), *overrides])
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            rc = run_reporting(cfg, run_dir)
-    except BaseException:  # noqa: BLE001 - what escapes is the finding
-        return AppResult(1, err.getvalue() + traceback.format_exc())
-    summary = run_dir / "summary.json"
-    return AppResult(rc, err.getvalue(), json.loads(summary.read_text()) if rc == 0 and summary.is_file() else None)
-
-
-def _report(cfg, run_dir: Path) -> int:
-    """What ``_main`` of the app did before :func:`deltacl.app.run_reporting` (for comparisons
-    against older code): a DeltaclError, a refused component or a config error is rc 2."""
-    from hydra.errors import InstantiationException
-    from omegaconf.errors import OmegaConfBaseException
-
-    from deltacl.app import run
-    from deltacl.errors import DeltaclError
-
-    try:
-        run(cfg, run_dir)
-    except DeltaclError as exc:
-        print(f"deltacl: error: {exc}", file=sys.stderr)
-        return 2
-    except InstantiationException as exc:
-        cause = exc.__cause__ or exc
-        if isinstance(cause, DeltaclError | ValueError | TypeError):
-            print(f"deltacl: error: {cause}", file=sys.stderr)
-            return 2
-        raise
-    except OmegaConfBaseException as exc:
-        print(f"deltacl: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-def run_cli(args: list[str], cache: Path, timeout: float = 300, preexec: Callable[[], None] | None = None) -> subprocess.CompletedProcess:
-    env = {**os.environ, "DELTACL_CACHE": str(cache), "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "0"}
-    return subprocess.run([sys.executable, "-m", "deltacl", *TINY, *args], capture_output=True, text=True, env=env, timeout=timeout, preexec_fn=preexec)
-
-
-def refusal(rc: int, stderr: str, must: list[str]) -> tuple[str, str]:
-    """Classify a run that must be refused: rc 2, one ``deltacl: error:`` line holding ``must``."""
-    lines = [line for line in stderr.splitlines() if line.strip() and not line.startswith("warning")]
-    if "Traceback" in stderr or rc not in (0, 2):
-        return TRACEBACK, stderr[-600:]
-    if rc == 0:
-        return SILENT, "exit 0"
-    if len(lines) != 1 or not lines[0].startswith("deltacl: error:"):
-        return TRACEBACK, f"{len(lines)} lines: {stderr[-400:]}"
-    missing = [m for m in must if m not in lines[0]]
-    return (CLEAN, lines[0]) if not missing else (SILENT, f"message lacks {missing}: {lines[0]}")
-
-
-def temp_files(run_dir: Path) -> list[Path]:
-    return sorted(p for p in run_dir.rglob(".*.tmp")) if run_dir.exists() else []
-
-
-def result_rows(run_dir: Path) -> list[tuple[str, ...]]:
-    import csv
-
-    path = run_dir / "results.csv"
-    with open(path, newline="", encoding="utf-8") as f:
-        return [tuple(r) for r in csv.reader(f)]
-
-
-# ======================================================================= run folder / resume
 def _finished(workdir: Path, name: str, overrides: list[str] = ()) -> tuple[Path, Path, AppResult]:
     run_dir, cache = workdir / name, workdir / "cache"
     first = run_app(run_dir, list(overrides), cache)
@@ -227,7 +93,7 @@ def old_format_folder(workdir: Path) -> tuple[str, str]:
 # ---------------------------------------------------------------- subjects and days from files
 def write_subjects(root: Path, days: dict[str, int]) -> Path:
     """A folder-format study: ``days[subject]`` day files per subject (small 1 kHz fakes)."""
-    from deltacl.reliability import folder_arrays, write_folder_day
+    from deltacl.testing.fixtures import folder_arrays, write_folder_day
 
     for s, (subject, n) in enumerate(days.items()):
         for d in range(n):
@@ -481,158 +347,3 @@ def two_commands_at_once(workdir: Path) -> tuple[str, str]:
         return SILENT, "rows of the run differ from the reference"
     return status, detail
 
-
-# ============================================================================= config values
-def refused_up_front(overrides: list[str], must: list[str]) -> Callable[[Path], tuple[str, str]]:
-    """A config refused before any work: one line, no data generated, no run folder content."""
-
-    def case(workdir: Path) -> tuple[str, str]:
-        tag = f"{abs(hash(tuple(overrides))):x}"
-        run_dir, cache = workdir / f"refused-{tag}", workdir / f"cache-{tag}"
-        result = run_app(run_dir, overrides, cache)
-        status, detail = refusal(result.rc, result.stderr, must)
-        if status == CLEAN and (cache.exists() or (run_dir / "parts").exists()):
-            return SILENT, "work started before the refusal"
-        return status, detail
-
-    return case
-
-
-ORDER_CASES = {
-    "duplicate orders": (["scenario.orders=[[0,1,2],[0,1,2]]"], ["scenario.orders", "distinct"]),
-    "empty orders": (["scenario.orders=[]"], ["scenario.orders", "at least one"]),
-    "order with a repeated day": (["scenario.orders=[[0,1,1]]"], ["scenario.orders", "permutation"]),
-    "order with an unknown day": (["scenario.orders=[[0,1,3]]"], ["scenario.orders", "permutation"]),
-    "order shorter than the days": (["scenario.orders=[[0,1]]"], ["scenario.orders", "dataset.n_days = 3"]),
-    "orders of two lengths": (["scenario.orders=[[0,1,2],[0,1]]"], ["scenario.orders", "one length"]),
-    "orders not nested": (["scenario.orders=[0,1,2]"], ["scenario.orders", "day orders"]),
-}
-
-EXPORT_CASES = {
-    "export.dtype=float16": (["export.enabled=true", "export.dtype=float16"], ["export.dtype", "float32", "float64"]),
-    "export.dtype=foo": (["export.enabled=true", "export.dtype=foo"], ["export.dtype", "'foo'"]),
-    "export.n_vote=0": (["export.enabled=true", "export.n_vote=0"], ["export.n_vote", "[1, 1000]"]),
-    "export.n_vote=2.5": (["export.enabled=true", "export.n_vote=2.5"], ["export.n_vote"]),
-    "export.setting=joint": (["export.enabled=true", "export.setting=joint"], ["export.setting", "incremental"]),
-    "export.setting not run": (["export.enabled=true", "export.setting=batch", "scenario.settings=[incremental]"], ["export.setting", "scenario.settings"]),
-    "export of a kNN": (["export.enabled=true", "learner=knn"], ["export.enabled", "RLSC-family"]),
-}
-
-MEMORY_CASES = {
-    "rf_svm M = 10^7": (["learner=rf_svm", "learner.n_features=10000000"], ["learner.n_features", "GiB", "10000000"]),
-}
-
-CLI_HYPERPARAMETERS = {
-    "learner.lam=inf (rlsc)": (["learner.lam=inf"], ["learner.lam"]),
-    "learner.gamma=inf (rf_rlsc)": (["learner=rf_rlsc", "learner.gamma=inf"], ["learner.gamma"]),
-    "learner.C=nan (rf_svm)": (["learner=rf_svm", "learner.C=nan"], ["learner.C", "finite"]),
-}
-
-#: numeric constructor arguments for which 0 is a valid value (the rest must be > 0 or >= 1)
-ZERO_ALLOWED = {"seed", "validation_fraction", "weight_decay", "min_delta", "update_epochs", "update_max_iter", "shrinkage", "rank_one_below"}
-
-
-def numeric_hyperparameters(cls) -> list[str]:
-    """Constructor arguments annotated ``int`` / ``float`` (optional or not), bools excluded."""
-    out = []
-    for name, param in inspect.signature(cls.__init__).parameters.items():
-        note = str(param.annotation)
-        if name != "self" and ("int" in note or "float" in note) and "bool" not in note:
-            out.append(name)
-    return out
-
-
-def bad_values(name: str) -> list[float]:
-    values = [math.inf, -math.inf, math.nan, -1.0]
-    return values if name in ZERO_ALLOWED else [*values, 0.0]
-
-
-def hyperparameter_cases() -> list[tuple[str, str, float]]:
-    """``(learner, argument, bad value)`` for every registered learner's numeric arguments."""
-    from deltacl.learners import registry
-
-    return [(lname, arg, v) for lname, cls in registry().items() for arg in numeric_hyperparameters(cls) for v in bad_values(arg)]
-
-
-def construct_refused(learner: str, arg: str, value: float) -> tuple[str, str]:
-    """Constructing the learner with ``arg=value`` must raise a ValueError (a ConfigError is
-    one; the app turns either into one ``deltacl: error:`` line) that names ``arg``."""
-    from deltacl.learners import registry
-
-    try:
-        registry()[learner](**{arg: value})
-    except ValueError as exc:
-        return (CLEAN, str(exc)) if arg in str(exc) else (SILENT, f"message does not name {arg}: {exc}")
-    except Exception as exc:  # noqa: BLE001 - an OverflowError from int(inf), ...: a traceback in the CLI
-        return (TRACEBACK, f"{type(exc).__name__}: {exc}")
-    return SILENT, "accepted"
-
-
-def estimate_refused(learner: str, n_features: int) -> Callable[[Path], tuple[str, str]]:
-    """The memory check alone (DELTA sizes), for a learner whose real run would allocate the
-    memory it lacks before failing (not run on a shared machine)."""
-
-    def case(workdir: Path) -> tuple[str, str]:
-        from deltacl.errors import ConfigError
-        from deltacl.learners import registry
-        from deltacl.learners.memory import check_memory
-
-        try:
-            check_memory(registry()[learner](n_features=n_features), 64, 3108)
-        except ConfigError as exc:
-            ok = exc.key == "learner.n_features" and "GiB" in str(exc)
-            return (CLEAN, str(exc)) if ok else (SILENT, f"names {exc.key}: {exc}")
-        return SILENT, "estimate fits: the run would allocate until it fails"
-
-    return case
-
-
-def cases() -> list[Case]:
-    """Every case, by family (the order of the harness table)."""
-    out = [
-        Case("Re-run with other settings", "learner.lam and preprocessing.normalization changed", rerun_other_settings),
-        Case("Re-run with other settings", "seed changed", rerun_other_seed),
-        Case("Re-run with other settings", "run-only keys changed (progress, export)", rerun_run_only_keys),
-        Case("Re-run with other settings", "finished run re-run: summary kept", rerun_finished_keeps_summary),
-        Case("Re-run with other settings", "folder of an earlier deltacl (no fingerprint)", old_format_folder),
-        Case("Colliding subject names", "Jörg / Jürg and P 1 / P_1", colliding_subjects),
-        Case("Ragged days", "subjects with 3 and 4 days", ragged_days),
-    ]
-    out += [Case("Duplicate / empty orders", name, refused_up_front(o, m)) for name, (o, m) in ORDER_CASES.items()]
-    out += [Case("Non-finite hyperparameters", name, refused_up_front(o, m)) for name, (o, m) in CLI_HYPERPARAMETERS.items()]
-    out += [Case("Export settings", name, refused_up_front(o, m)) for name, (o, m) in EXPORT_CASES.items()]
-    out += [Case("Learner memory", name, refused_up_front(o, m)) for name, (o, m) in MEMORY_CASES.items()]
-    out.append(Case("Learner memory", "rf_rlsc M = 10^7 (estimate only)", estimate_refused("rf_rlsc", 10_000_000)))
-    out += [Case("Disk full / unwritable", f"ENOSPC writing the {kind}", disk_full(kind)) for kind in WRITES]
-    out += [
-        Case("Disk full / unwritable", "hydra.run.dir is a file", run_dir_is_a_file),
-        Case("Disk full / unwritable", "hydra.run.dir under a file", run_dir_under_a_file),
-        Case("Disk full / unwritable", "a file where parts/ should be", parts_is_a_file),
-        Case("Disk full / unwritable", "read-only run folder (EROFS)", read_only_folder),
-        Case("Disk full / unwritable", "real EFBIG (RLIMIT_FSIZE 64 KiB)", file_size_limit),
-        Case("Concurrent runs", "second process while the lock is held", second_process_refused),
-        Case("Concurrent runs", "stale lock of a dead pid", stale_lock_taken_over),
-        Case("Concurrent runs", "temp files of live / dead / own pids", live_temp_files_kept),
-        Case("Concurrent runs", "the command twice at once", two_commands_at_once),
-    ]
-    return out
-
-
-def run_case(case: Case, workdir: Path) -> Outcome:
-    workdir.mkdir(parents=True, exist_ok=True)
-    try:
-        status, detail = case.run(workdir)
-    except Exception:  # noqa: BLE001 - the harness itself must report, not stop
-        status, detail = TRACEBACK, traceback.format_exc()[-600:]
-    return Outcome(case.name, case.family, status, detail)
-
-
-def run_all(workdir: Path, log: Callable[[str], None] = print) -> tuple[list[Outcome], list[Outcome], float]:
-    """Every case and every hyperparameter construction; returns both outcome lists and the seconds."""
-    started = time.perf_counter()
-    outcomes = [run_case(c, workdir) for c in cases()]
-    constructions = [Outcome(f"{lname}({arg}={v})", "Non-finite hyperparameters", *construct_refused(lname, arg, v)) for lname, arg, v in hyperparameter_cases()]
-    for o in outcomes + constructions:
-        if o.status != CLEAN:
-            log(f"NOT CLEAN [{o.family}] {o.case}: {o.status}: {o.detail}")
-    return outcomes, constructions, time.perf_counter() - started
