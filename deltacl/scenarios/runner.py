@@ -15,12 +15,13 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from deltacl.data import Dataset
 from deltacl.data.recording import Recording
 from deltacl.errors import DataFormatError
 from deltacl.learners.base import Learner
@@ -32,11 +33,6 @@ from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
 from deltacl.scenarios.store import ResultStore, UnitKey
 from deltacl.signal.chain import SignalChain
-
-
-class Dataset(Protocol):
-    def subjects(self) -> list[str]: ...
-    def load_subject(self, subject: str) -> list[Recording]: ...
 
 
 @dataclass
