@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hydra.utils import get_class
 from omegaconf import OmegaConf
 
 import deltacl.data
@@ -68,7 +69,7 @@ def test_what_is_not_a_dataset_is_refused_by_isinstance():
 
 
 def test_every_dataset_config_is_covered():
-    targets = {OmegaConf.load(path).get("_target_") or OmegaConf.load(path).dataset._target_ for path in CONF.glob("*.yaml")}
-    covered = {f"{cls.__module__}.{cls.__name__}" for cls in BUILDERS}
-    assert targets == covered
+    configs = [OmegaConf.load(path) for path in sorted(CONF.glob("*.yaml"))]
+    targets = {cfg.get("_target_") or cfg.dataset._target_ for cfg in configs}  # flexemg.yaml is a global package
+    assert {get_class(target) for target in targets} == set(BUILDERS)
     assert all(getattr(deltacl.data, cls.__name__) is cls for cls in BUILDERS)
