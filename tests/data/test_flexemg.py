@@ -360,7 +360,7 @@ def test_labelnames_holding_arrays_are_refused_not_crashed():
 
     import numpy as np
 
-    from deltacl.data.flexemg import _check_labelnames
+    from deltacl.data.flexemg.trial import _check_labelnames
     from deltacl.errors import DataFormatError
 
     names = np.empty(4, dtype=object)
