@@ -19,6 +19,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -83,6 +84,7 @@ class KNN(Learner):
 
     name = "knn"
     update_rule = "append"
+    test_params = {"k": 3}
 
     def __init__(self, k: int = 1) -> None:
         super().__init__()
@@ -131,6 +133,14 @@ class KNN(Learner):
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         return {"k": list(range(1, 50))}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """A larger k is simpler: every k stores the same reference set, so "smallest model"
+        does not apply, and averaging more neighbours is the smoother, lower-variance rule
+        (kNN's form of stronger regularization). On saturated CV scores this picks the
+        largest k that still scores 1.0, where the paper reports k* of 1-2 for its own rule."""
+        return (-cls.grid_value(params, "k"),)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         self._check_fitted()

@@ -25,6 +25,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -65,6 +66,7 @@ class LDA(Learner):
 
     name = "lda"
     update_rule = "exact"
+    test_params = {"shrinkage": 0.0}
 
     def __init__(self, shrinkage: float = 0.0) -> None:
         super().__init__()
@@ -127,6 +129,12 @@ class LDA(Learner):
 
     def hyperparameters(self) -> dict[str, Any]:
         return {"shrinkage": self.shrinkage}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """More shrinkage toward the scaled identity is the stronger regularization (no grid
+        ships: SPEC §5 selects nothing for LDA; this orders one a user configures)."""
+        return (-cls.grid_value(params, "shrinkage"),)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         self._check_fitted()

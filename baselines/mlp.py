@@ -96,6 +96,7 @@ class MLP(Learner):
 
     name = "mlp"
     update_rule = "fine_tune"
+    test_params = {"hidden_layers": 1, "units": 32, "lr": 0.01, "max_epochs": 60, "update_epochs": 20, "seed": 0}
 
     def __init__(
         self,
@@ -125,7 +126,7 @@ class MLP(Learner):
     @classmethod
     def simplicity(cls, params: Mapping[str, Any]) -> tuple[int, int]:
         """Model-selection tie-break key, smaller = simpler: fewer layers, then fewer units."""
-        return int(params.get("hidden_layers", 1)), int(params.get("units", 100))
+        return int(cls.grid_value(params, "hidden_layers")), int(cls.grid_value(params, "units"))
 
     # -- training ---------------------------------------------------------------------
     memory_key = "units"

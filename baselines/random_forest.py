@@ -24,6 +24,7 @@ Example:
 from __future__ import annotations
 
 import numbers
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -138,6 +139,7 @@ class RandomForest(Learner):
 
     name = "random_forest"
     update_rule = "cumulative_retrain"
+    test_params = {"n_trees": 10, "seed": 0}
 
     def __init__(
         self,
@@ -233,6 +235,11 @@ class RandomForest(Learner):
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         return {"n_trees": [int(t) for t in np.unique(np.linspace(1, 120, 50).round())]}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """Fewer trees is a smaller model."""
+        return (cls.grid_value(params, "n_trees"),)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         self._check_fitted()

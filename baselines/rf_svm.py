@@ -38,6 +38,7 @@ Example:
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -133,6 +134,7 @@ class RFSVM(Learner):
 
     name = "rf_svm"
     update_rule = "warm_start"
+    test_params = {"C": 10.0, "gamma": 1.0, "n_features": 64, "seed": 1}
 
     def __init__(
         self,
@@ -247,6 +249,12 @@ class RFSVM(Learner):
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         return {"C": np.logspace(-3, 4, 50).tolist(), "gamma": np.logspace(np.log10(5e-4), np.log10(50), 50).tolist()}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """A smaller C (C = 1 / lambda: stronger regularization), then a smaller gamma (a
+        wider kernel), then fewer features."""
+        return (cls.grid_value(params, "C"), cls.grid_value(params, "gamma"), cls.grid_value(params, "n_features"))
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         self._check_fitted()

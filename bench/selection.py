@@ -93,13 +93,13 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
     x, y, reps, what = calibration_split(data)
     t_data = time.perf_counter() - t0
     sel = paper_selection(threads)
-    grid = sel.grids["rf_rlsc"]
+    grid = sel.grid_for(RFRLSC)
     gammas, lams = grid["gamma"], grid["lam"]
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"data: {what}; x {tuple(x.shape)} in [{float(x.min()):.2f}, {float(x.max()):.2f}], {len(torch.unique(y))} classes ({t_data:.1f} s to build)")
     print(f"grid: selection={sel.name}, M={grid['n_features']}, {len(lams)} lambdas x {len(gammas)} gammas, {sel.folds} folds, gap {sel.gap}; torch threads {threads if threads else torch.get_num_threads()}; load average {load[0]:.1f}")
 
-    fast = sel.select("rf_rlsc", BASE, x, y, reps)
+    fast = sel.select(RFRLSC, BASE, x, y, reps)
     t_fast = fast.elapsed_s
     folds = segment_block_folds(y, reps, sel.folds, sel.gap)
     picked = [gammas[i] for i in spread(len(gammas), min(naive_gammas, len(gammas)))]
@@ -112,7 +112,7 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
     by_params = {tuple(sorted(r.params.items())): r for r in fast.rows}
     compared = [by_params[tuple(sorted(r.params.items()))] for r in naive.rows]
     diff = max(float(np.abs(np.subtract(a.fold_scores, b.fold_scores)).max()) for a, b in zip(compared, naive.rows))
-    sub_choice = compared[choose("rf_rlsc", compared, sel.tie_tol)].params
+    sub_choice = compared[choose(RFRLSC, compared, sel.tie_tol)].params
     same_sub = sub_choice == naive.chosen
     best = fast.best
     ties = sum(r.score >= best.score - sel.tie_tol for r in fast.rows)
@@ -133,9 +133,9 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
         "same choice": same_sub,
     }
     if not quick:
-        study = sel.m_study(BASE, x, y, reps, lam=fast.chosen["lam"], gamma=fast.chosen["gamma"])
+        study = sel.m_study(RFRLSC, BASE, x, y, reps, lam=fast.chosen["lam"], gamma=fast.chosen["gamma"])
         print(f"\naccuracy vs M at the chosen (lambda, gamma) ({study.curve.elapsed_s:.1f} s for the RF rows):")
-        print("  " + "  ".join(f"M={r['n_features']}: {r['mean']:.4f}" if r["model"] == "rf_rlsc" else f"exact kernel: {r['mean']:.4f}" for r in study.to_rows()))
+        print("  " + "  ".join(f"M={r['n_features']}: {r['mean']:.4f}" if r["model"] == RFRLSC.name else f"exact kernel: {r['mean']:.4f}" for r in study.to_rows()))
     print("\ntargets: " + ", ".join(f"{k}: {'PASS' if v else 'FAIL'}" for k, v in checks.items()))
     return all(checks.values())
 

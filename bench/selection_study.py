@@ -32,20 +32,19 @@ from pathlib import Path
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 
 from deltacl.app import base_params, config_dir
-from deltacl.learners import registry
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
 from deltacl.selection.search import TIE_BREAKS, choose
 from deltacl.selection.folds import FOLD_RULES
 
 DATA = {"synthetic": ["dataset=synthetic"], "flexemg": ["dataset=flexemg", "dataset.root=" + str(Path(__file__).resolve().parents[1].parent / "shared/data/flexemg")]}
-#: (label, learner config, extra overrides): the intercept is studied for the RLSC family
+#: (label, extra overrides) per learner config: the intercept is studied for the RLSC family
 VARIANTS = {
-    "rlsc": [("rlsc +bias", "rlsc", {"fit_intercept": True}), ("rlsc no bias", "rlsc", {"fit_intercept": False})],
-    "rf_rlsc": [("rf_rlsc no bias", "rf_rlsc", {"fit_intercept": False}), ("rf_rlsc +bias", "rf_rlsc", {"fit_intercept": True})],
+    "rlsc": [("rlsc +bias", {"fit_intercept": True}), ("rlsc no bias", {"fit_intercept": False})],
+    "rf_rlsc": [("rf_rlsc no bias", {"fit_intercept": False}), ("rf_rlsc +bias", {"fit_intercept": True})],
 }
 
 
@@ -83,8 +82,8 @@ def study(data: str, learners: list[str], selection: str) -> list[dict]:
     for learner in learners:
         with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
             lcfg = compose(config_name="config", overrides=[f"learner={learner}"]).learner
-        for label, name, extra in VARIANTS.get(learner, [(learner, learner, {})]):
-            cls = registry()[name]
+        for label, extra in VARIANTS.get(learner, [(learner, {})]):
+            cls = get_class(lcfg._target_)
             base = {**base_params(lcfg), **extra}
             for fold_rule in FOLD_RULES:
                 sel = instantiate(sel_cfg, folds=fold_rule)
@@ -97,14 +96,14 @@ def study(data: str, learners: list[str], selection: str) -> list[dict]:
                         group = [o for o in orders if o[0] == first]
                         experiences = {e.day: e for e in experiences_for_order(days, group[0], norm_source)}
                         cal = experiences[first].calibration
-                        result = sel.select(name, base, cal.x, cal.y, cal.repetitions)
+                        result = sel.select(cls, base, cal.x, cal.y, cal.repetitions)
                         if not result.rows:
                             continue
                         saturated.append(result.best.score >= 1.0 - 1e-12)
                         tied.append(result.n_tied)
                         done: dict[tuple, dict[str, list[float]]] = {}
                         for tie in TIE_BREAKS:
-                            params = {**base, **result.rows[choose(name, result.rows, sel.tie_tol, cls, tie)].params}
+                            params = {**base, **result.rows[choose(cls, result.rows, sel.tie_tol, tie)].params}
                             key = tuple(sorted(params.items()))
                             if key not in done:
                                 done[key] = {s: later_day_accuracy(experiences, group, s, lambda p=params: cls(**p), n_classes) for s in ("batch", "incremental")}

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 
 from deltacl.app import base_params, config_dir
 from deltacl.data.synthetic import SyntheticDelta
@@ -47,7 +47,7 @@ def tree_study(dataset, cfgs, run_root: Path, settings=("batch", "incremental"))
             lambda cfg=cfg, **params: instantiate(cfg.learner, **params),
             DaysScenario(orders="all", settings=list(settings), evaluate="summary"),
             run_root / name,
-            StudyConfig(learner_name=name, progress=False, checkpoints=False, selection=instantiate(cfg.selection), base_params=base_params(cfg.learner)),
+            StudyConfig(learner_cls=get_class(cfg.learner._target_), progress=False, checkpoints=False, selection=instantiate(cfg.selection), base_params=base_params(cfg.learner)),
         )
     return time.perf_counter() - start
 
@@ -66,7 +66,7 @@ def naive_study(dataset, cfgs, settings=("batch", "incremental")) -> tuple[float
             for order in scenario.orders_for(len(days)):
                 experiences = experiences_for_order(days, order, "calibration")
                 cal = experiences[0].calibration
-                chosen = selection.select(name, base, cal.x, cal.y, cal.repetitions).chosen
+                chosen = selection.select(get_class(cfg.learner._target_), base, cal.x, cal.y, cal.repetitions).chosen
                 meta = {"n_classes": recordings[0].n_classes, "norm_source": "calibration", "row": {"subject": subject, "learner": name}}
                 for setting in settings:
                     result = scenario.run_stream(experiences, setting, lambda: instantiate(cfg.learner, **chosen), order_name(order), meta)

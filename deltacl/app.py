@@ -20,7 +20,7 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.utils import get_class, instantiate
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -70,12 +70,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     make_learner = lambda **params: instantiate(cfg.learner, **params)  # noqa: E731 - a fresh learner per stream
     selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
     learner = build("learner", cfg.learner)  # constructing one validates its hyperparameters
-    learner_name = learner.name
+    learner_cls = get_class(cfg.learner._target_)
     if cfg.export.enabled and not isinstance(learner, RLSC):
-        raise ConfigError("export.enabled", "an RLSC-family learner (learner=rlsc or rf_rlsc: the controller updates on the device)", learner_name)
+        raise ConfigError("export.enabled", "an RLSC-family learner (learner=rlsc or rf_rlsc: the controller updates on the device)", learner_cls.name)
     check_memory(learner, *expected_sizes(cfg, scenario))  # again with the data's sizes in run_study
     if selection is not None:  # grid values, fold rule, the largest grid point's memory
-        selection.check(learner_name, base_params(cfg.learner), *expected_sizes(cfg, scenario), calibration_repetitions=scenario.calibration_repetitions)
+        selection.check(learner_cls, base_params(cfg.learner), *expected_sizes(cfg, scenario), calibration_repetitions=scenario.calibration_repetitions)
     fs, powerline = cfg.dataset.get("fs"), cfg.dataset.get("powerline")
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
@@ -89,10 +89,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             check_export_against_data(*chain.window_samples(float(dataset.fs)), cfg.export.get("safe_gesture"), getattr(dataset, "class_names", None))
         atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
         write_hydra_record(run_dir, cfg)
-        return _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_name, norm_source)
+        return _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_cls, norm_source)
 
 
-def _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_name, norm_source) -> dict:
+def _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learner_cls, norm_source) -> dict:
     """The study itself, once everything is checked and the run folder is this process's."""
     from deltacl.loggers.tensorboard import TensorBoardLogger
     from deltacl.report.table import per_day_table
@@ -107,7 +107,7 @@ def _run(cfg, run_dir, dataset, chain, make_learner, scenario, selection, learne
             scenario,
             run_dir,
             StudyConfig(
-                learner_name=learner_name,
+                learner_cls=learner_cls,
                 norm_source=norm_source,
                 seed=int(cfg.seed),
                 progress=bool(cfg.progress),

@@ -700,7 +700,7 @@ def run_fault(f: Fault, workdir: Path, study: bool | None = None) -> Outcome:
             dataset = built.make_dataset()
             if study or (study is None and f.level == "study"):
                 scenario = DaysScenario(**{"settings": ("incremental",), **built.scenario})
-                config = StudyConfig(learner_name="rlsc", progress=False, checkpoints=False)
+                config = StudyConfig(learner_cls=RLSC, progress=False, checkpoints=False)
                 run_study(dataset, chain(**built.chain), lambda: RLSC(lam=0.1), scenario, run_dir, config)
             else:
                 for subject in dataset.subjects():
@@ -1054,7 +1054,7 @@ def sweep(run_dir: str, cache: str, child: bool = False) -> None:
         warnings.simplefilter("ignore")
     with one_thread():
         dataset = SyntheticDelta(cache, **SWEEP)
-        run_study(dataset, SignalChain(band_high=450.0), lambda: RFRLSC(n_features=300), DaysScenario(orders="all"), run_dir, StudyConfig(learner_name="rf_rlsc", progress=False))
+        run_study(dataset, SignalChain(band_high=450.0), lambda: RFRLSC(n_features=300), DaysScenario(orders="all"), run_dir, StudyConfig(learner_cls=RFRLSC, progress=False))
 
 
 def _context():
@@ -1332,7 +1332,7 @@ def controller_checkpoint(path: Path, seed: int = 0, n_features: int = CTRL_M) -
     learner = RFRLSC(lam=0.01, gamma=0.5, n_features=n_features, seed=seed).fit(stats.apply(feats.features), feats.labels)
     payload = {
         "fs": CTRL_FS, "powerline": MAINS, "n_channels": CTRL_CH, "class_names": list(CTRL_CLASSES), "subject": "S1",
-        "learner": "rf_rlsc", "state": learner.state_dict(), "norm_min": stats.minimum.clone(), "norm_max": stats.maximum.clone(),
+        "learner": RFRLSC.name, "state": learner.state_dict(), "norm_min": stats.minimum.clone(), "norm_max": stats.maximum.clone(),
         "norm_source": "calibration", "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in signal_chain.describe().items()},
     }
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -568,17 +568,16 @@ def construct_refused(learner: str, arg: str, value: float) -> tuple[str, str]:
     return SILENT, "accepted"
 
 
-def estimate_refused(learner: str, n_features: int) -> Callable[[Path], tuple[str, str]]:
+def estimate_refused(learner_cls: type, n_features: int) -> Callable[[Path], tuple[str, str]]:
     """The memory check alone (DELTA sizes), for a learner whose real run would allocate the
     memory it lacks before failing (not run on a shared machine)."""
 
     def case(workdir: Path) -> tuple[str, str]:
         from deltacl.errors import ConfigError
-        from deltacl.learners import registry
         from deltacl.learners.memory import check_memory
 
         try:
-            check_memory(registry()[learner](n_features=n_features), 64, 3108)
+            check_memory(learner_cls(n_features=n_features), 64, 3108)
         except ConfigError as exc:
             ok = exc.key == "learner.n_features" and "GiB" in str(exc)
             return (CLEAN, str(exc)) if ok else (SILENT, f"names {exc.key}: {exc}")
@@ -602,7 +601,9 @@ def cases() -> list[Case]:
     out += [Case("Non-finite hyperparameters", name, refused_up_front(o, m)) for name, (o, m) in CLI_HYPERPARAMETERS.items()]
     out += [Case("Export settings", name, refused_up_front(o, m)) for name, (o, m) in EXPORT_CASES.items()]
     out += [Case("Learner memory", name, refused_up_front(o, m)) for name, (o, m) in MEMORY_CASES.items()]
-    out.append(Case("Learner memory", "rf_rlsc M = 10^7 (estimate only)", estimate_refused("rf_rlsc", 10_000_000)))
+    from deltacl.learners import RFRLSC
+
+    out.append(Case("Learner memory", "rf_rlsc M = 10^7 (estimate only)", estimate_refused(RFRLSC, 10_000_000)))
     out += [Case("Disk full / unwritable", f"ENOSPC writing the {kind}", disk_full(kind)) for kind in WRITES]
     out += [
         Case("Disk full / unwritable", "hydra.run.dir is a file", run_dir_is_a_file),

@@ -1,6 +1,6 @@
 # Model selection exactly as the paper (SPEC §5): 10-fold CV on day 1's calibration split,
-# score = mean - 2 std of the fold balanced accuracies, ties to the simplest model
-# (deltacl.selection.search.simplicity_key). Grids use the generators of
+# score = mean - 2 std of the fold balanced accuracies, ties by the validation margin, then
+# the simplest model (each learner class's simplicity()). Grids use the generators of
 # deltacl.selection.grids: range [start, stop) | linspace/intspace [lo, hi, n] |
 # logspace [exp_lo, exp_hi, n] | geomspace [lo, hi, n].
 _target_: deltacl.selection.ModelSelection
@@ -16,24 +16,19 @@ std_ddof: 0
 tie_tol: 1.0e-12
 fast_path: true     # RLSC / RF-RLSC: all lambdas of a fold from one eigendecomposition
 threads: 1          # torch threads while searching (null = unchanged); 1 is fastest on a shared 2-core machine
+# The grids are the learner classes' own (each class's hyperparameter_grid(), SPEC §5):
+# kNN k 1..49, MLP {1, 2, 3} layers x {25, 50, 100} units, random forest 50 tree counts in
+# 1..120, RLSC 50 lambdas in [1e-4, 1e3], LDA none. An entry here replaces that class's
+# grid; only the two below differ from theirs: they pin M = 500 (fixed after the
+# accuracy-vs-M study, m_study), which the class grids leave to the learner config.
 grids:
-  knn:
-    k: {range: [1, 50]}                        # 1..49
-  mlp:                                         # 9 combinations; ties: fewer layers, then fewer units
-    hidden_layers: [1, 2, 3]
-    units: [25, 50, 100]
-  random_forest:
-    n_trees: {intspace: [1, 120, 50]}          # 50 values between 1 and 120
-  rlsc:
-    lam: {logspace: [-4, 3, 50]}               # 50 values in [1e-4, 1e3]
-  rf_rlsc:                                     # M fixed after the accuracy-vs-M study (m_study)
+  rf_rlsc:
     n_features: [500]
-    lam: {logspace: [-4, 3, 50]}               # 50 x 50 = 2500 points
+    lam: {logspace: [-4, 3, 50]}               # the class's values; 50 x 50 = 2500 points
     gamma: {geomspace: [5.0e-4, 50.0, 50]}
   rf_svm:
     n_features: [500]
-    C: {logspace: [-3, 4, 50]}                 # 50 x 50 = 2500 points
+    C: {logspace: [-3, 4, 50]}                 # the class's values; 50 x 50 = 2500 points
     gamma: {geomspace: [5.0e-4, 50.0, 50]}
-  lda: {}                                      # no hyperparameters
 m_study:                                       # RF-RLSC CV score vs M; exact Gaussian kernel as upper bound
   n_features: [10, 20, 50, 100, 200, 500, 1000]

@@ -3,7 +3,9 @@
 :func:`registry` maps each ``learner=<name>`` choice to its class. It discovers every
 concrete :class:`Learner` subclass defined in ``deltacl.learners`` and in the baselines
 package (``baselines/``, installed as ``deltacl.baselines``), so a new learner is one
-module plus one YAML file in ``conf/learner/`` and nothing else.
+module plus one YAML file in ``conf/learner/`` and nothing else: the class describes itself
+(``name``, ``update_rule``, ``hyperparameter_grid``, ``simplicity``, ``test_params``; see
+:mod:`deltacl.learners.base`) and :func:`~deltacl.learners.checks.check_learner` checks it.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import inspect
 import pkgutil
 
 from deltacl.learners.base import Learner
+from deltacl.learners.checks import check_learner
 from deltacl.learners.rf_rlsc import RFRLSC
 from deltacl.learners.rlsc import RLSC
 
@@ -38,4 +41,4 @@ def registry() -> dict[str, type[Learner]]:
     return _registry
 
 
-__all__ = ["Learner", "RLSC", "RFRLSC", "registry"]
+__all__ = ["Learner", "RLSC", "RFRLSC", "check_learner", "registry"]

@@ -10,16 +10,39 @@ A :class:`Learner` works on feature tensors ``x: (n, d)`` and integer labels ``y
 * ``state_dict()`` / ``load_state_dict()`` hold plain tensors only (loadable with
   ``torch.load(..., weights_only=True)``); ``as_module()`` gives a TorchScript-able
   ``nn.Module`` mapping features to scores.
-* ``hyperparameter_grid()`` gives the model-selection grid of SPEC §5.
 
 Labels are arbitrary non-negative integers; a label never seen before may arrive in
 ``update`` and gets a new class column.
+
+A learner class also describes itself, so that model selection, the runner and the checks
+take the class and never branch on its name:
+
+* :meth:`Learner.hyperparameter_grid` — the model-selection grid of SPEC §5, the single
+  source (``selection.grids.<name>`` in a config replaces it for that learner);
+* :meth:`Learner.simplicity` — the tie-break order of grid points (smaller = simpler:
+  stronger regularization, smaller model); default ``()``, the grid order decides;
+* :attr:`Learner.test_params` — constructor arguments that make a fit take milliseconds
+  (used by :func:`deltacl.learners.checks.check_learner` and the tests);
+* :attr:`Learner.fast_cv_keys` and :meth:`Learner.fast_cv_features` — the optional fast
+  cross-validation of ridge learners (:mod:`deltacl.selection.rlsc_fast`: every lambda of a
+  fold from one eigendecomposition of the features ``fit`` would build);
+* :attr:`Learner.supports_m_study` — whether selection's accuracy-vs-M study (random
+  Fourier features against the exact Gaussian kernel) applies to the class.
+
+Example:
+    >>> from deltacl.learners import RFRLSC
+    >>> RFRLSC.name, RFRLSC.update_rule, sorted(RFRLSC.hyperparameter_grid()), RFRLSC.supports_m_study
+    ('rf_rlsc', 'exact', ['gamma', 'lam'], True)
+    >>> RFRLSC.simplicity({"lam": 1.0, "gamma": 0.1}) < RFRLSC.simplicity({"lam": 0.1, "gamma": 0.1})  # larger lambda: simpler
+    True
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch
@@ -59,10 +82,39 @@ class Learner(ABC):
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> "Learner":
         """Restore from :meth:`state_dict`."""
 
+    # -- what the class says about itself (module docstring) ------------------------------
+    #: constructor arguments that make ``fit`` on ~100 windows take milliseconds
+    test_params: ClassVar[dict[str, Any]] = {}
+    #: grid keys the fast ridge CV can search (needs :meth:`fast_cv_features`); () = none
+    fast_cv_keys: ClassVar[tuple[str, ...]] = ()
+    #: ridge on ``n_features`` random Fourier features of ``exp(-gamma ||x - x'||^2)``: the
+    #: accuracy-vs-M study of :meth:`deltacl.selection.ModelSelection.m_study` applies
+    supports_m_study: ClassVar[bool] = False
+
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         """Model-selection grid (SPEC §5); empty when the learner has no hyperparameters."""
         return {}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """Tie-break key of a grid point's ``params``, smaller = simpler; ``()``: grid order."""
+        return ()
+
+    @classmethod
+    def fast_cv_features(cls, params: Mapping[str, Any], x: torch.Tensor) -> torch.Tensor:
+        """``(n, m)`` float64 features of ``x: (n, d)`` exactly as ``cls(**params).fit`` maps
+        them, for a ridge CV over :attr:`fast_cv_keys`; only ridge learners have one."""
+        raise NotImplementedError(f"{cls.__name__} has no fast cross-validation path")
+
+    @classmethod
+    def grid_value(cls, params: Mapping[str, Any], key: str) -> float:
+        """``params[key]`` as a float, else the constructor's default for ``key`` (the value
+        every point of a grid without ``key`` shares): the pieces of :meth:`simplicity`."""
+        if key in params and params[key] is not None:
+            return float(params[key])
+        default = inspect.signature(cls.__init__).parameters[key].default
+        return 0.0 if default is None or default is inspect.Parameter.empty else float(default)
 
     def hyperparameters(self) -> dict[str, Any]:
         """The values in use, for logs and result rows."""

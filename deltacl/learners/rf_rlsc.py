@@ -9,6 +9,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -36,6 +37,9 @@ class RFRLSC(RLSC):
 
     name = "rf_rlsc"
     memory_key = "n_features"  # the factor and Gram grow as M^2
+    test_params = {"lam": 0.05, "gamma": 1.0, "n_features": 48, "seed": 1}
+    fast_cv_keys = ("lam", "gamma", "n_features", "seed")
+    supports_m_study = True
 
     def __init__(
         self, lam: float = 0.01, gamma: float = 0.5, n_features: int = 500, seed: int = 0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = False
@@ -63,6 +67,11 @@ class RFRLSC(RLSC):
     @classmethod
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         return {"lam": np.logspace(-4, 3, 50).tolist(), "gamma": np.logspace(np.log10(5e-4), np.log10(50), 50).tolist()}
+
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """A larger lambda, then a smaller gamma (a wider, smoother kernel), then fewer features."""
+        return (-cls.grid_value(params, "lam"), cls.grid_value(params, "gamma"), cls.grid_value(params, "n_features"))
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         state = super().state_dict()

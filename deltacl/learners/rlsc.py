@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import math
@@ -75,6 +76,8 @@ class RLSC(Learner):
 
     name = "rlsc"
     update_rule = "exact"
+    test_params = {"lam": 0.1}
+    fast_cv_keys = ("lam",)
     #: ``J``: samples from ``learn_one`` kept in the deferred buffer before a fold (see
     #: :class:`~deltacl.learners.cholesky.DeferredFactor`). At m = 500, 128 gave the lowest
     #: mean and median per sample of 32..256 (one fold + one inverse, ~1 ms each, per J).
@@ -94,7 +97,6 @@ class RLSC(Learner):
         self.targets: torch.Tensor | None = None  # b (m, c)
         self.weights: torch.Tensor | None = None  # W (m, c)
         self.n_seen = 0
-        self._buffers: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # -- feature map (identity here; random features in RF-RLSC), then the bias -----------
     def _build_feature_map(self, n_inputs: int) -> None:
@@ -145,7 +147,6 @@ class RLSC(Learner):
         self.weights = torch.zeros(m, 0, dtype=_F64)
         self.classes = torch.zeros(0, dtype=torch.int64)
         self.n_seen = 0
-        self._buffers = None
 
     def fit(self, x: torch.Tensor, y: torch.Tensor) -> "RLSC":
         x, y = self._check_fit_xy(x, y)
@@ -176,7 +177,6 @@ class RLSC(Learner):
         self.targets = torch.addmm(self.targets, phi.T, one_hot(y, self.classes), beta=beta)
         self.weights = solve(self.factor, self.targets)
         self.n_seen += int(x.shape[0])
-        self._buffers = None
         return self
 
     def learn_one(self, x: torch.Tensor, y: int) -> "RLSC":
@@ -310,6 +310,18 @@ class RLSC(Learner):
     def hyperparameter_grid(cls) -> dict[str, list[Any]]:
         return {"lam": np.logspace(-4, 3, 50).tolist()}
 
+    @classmethod
+    def simplicity(cls, params: Mapping[str, Any]) -> tuple:
+        """A larger lambda is a stronger regularization."""
+        return (-cls.grid_value(params, "lam"),)
+
+    @classmethod
+    def fast_cv_features(cls, params: Mapping[str, Any], x: torch.Tensor) -> torch.Tensor:
+        """``(n, m)`` float64: the features of the linear model (feature map, then the bias)."""
+        model = cls(**params)
+        model.reset(int(x.shape[1]))
+        return model.transform(x)
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         self._check_fitted()
         return {
@@ -347,7 +359,6 @@ class RLSC(Learner):
         self._deferred = DeferredFactor(state["factor"].to(_F64).clone(), self.fold_every, gram=None if gram is None else gram.to(_F64).clone())
         self.targets = state["targets"].to(_F64).clone()
         self.weights = state["weights"].to(_F64).clone()
-        self._buffers = None
         return self
 
     def _load_feature_map(self, state: dict[str, torch.Tensor]) -> None:

@@ -15,6 +15,7 @@ from pathlib import Path
 import torch
 
 from deltacl.errors import DataFormatError, DeltaclError
+from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import figures
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
@@ -30,10 +31,10 @@ def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[
     per_day = results.per_day_rows()
     # figures are built lazily (name -> function) so that each one is closed before the next
     figs["accuracy_per_day"] = lambda: figures.per_day_boxplots(per_day, results.learners(), results.settings())
-    if {"rf_rlsc", "rlsc"} <= set(results.learners()):
-        diffs = figures.paired_difference(per_day, "rf_rlsc", "rlsc")
+    if {RFRLSC.name, RLSC.name} <= set(results.learners()):
+        diffs = figures.paired_difference(per_day, RFRLSC.name, RLSC.name)
         if diffs:
-            figs["rf_rlsc_minus_rlsc"] = lambda: figures.difference_figure(diffs, "rf_rlsc", "rlsc")
+            figs[f"{RFRLSC.name}_minus_{RLSC.name}"] = lambda: figures.difference_figure(diffs, RFRLSC.name, RLSC.name)
     times = prediction_times(results.summaries)
     if times:
         figs["prediction_time"] = lambda: figures.prediction_time_figure(times)

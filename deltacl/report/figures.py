@@ -177,7 +177,7 @@ def selection_figure(rows: list[dict], title: str):
 
 def m_study_figure(rows: list[dict], title: str):
     """CV accuracy vs the number of random features M, with the exact Gaussian kernel as bound."""
-    rf = sorted((int(float(r["n_features"])), float(r["mean"]), float(r["std"])) for r in rows if r["model"] == "rf_rlsc")
+    rf = sorted((int(float(r["n_features"])), float(r["mean"]), float(r["std"])) for r in rows if r["model"] != "kernel_rlsc")  # the learner's own rows
     kernel = next((float(r["mean"]) for r in rows if r["model"] == "kernel_rlsc"), None)
     fig, ax = plt.subplots(figsize=(4.8, 3.2))
     m, mean, std = (np.array(v) for v in zip(*rf))

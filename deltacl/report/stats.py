@@ -18,6 +18,8 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats
 
+from deltacl.learners import RFRLSC, RLSC
+
 
 def wilcoxon_paired(a: list[float], b: list[float]) -> dict[str, float | int | str]:
     d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
@@ -50,8 +52,8 @@ def comparisons(rows: list[dict]) -> list[dict]:
     streams = sorted({(s, o) for s, o, _, _ in means})
     learners = sorted({l for _, _, _, l in means})
     plan = []
-    if {"rf_rlsc", "rlsc"} <= set(learners):
-        plan.append(("incremental rf_rlsc vs incremental rlsc", ("incremental", "rf_rlsc"), ("incremental", "rlsc")))
+    if {RFRLSC.name, RLSC.name} <= set(learners):
+        plan.append((f"incremental {RFRLSC.name} vs incremental {RLSC.name}", ("incremental", RFRLSC.name), ("incremental", RLSC.name)))
     for learner in learners:
         plan.append((f"{learner}: incremental vs batch", ("incremental", learner), ("batch", learner)))
     out = []

@@ -43,7 +43,9 @@ class Dataset(Protocol):
 class StudyConfig:
     """What a study needs besides its components."""
 
-    learner_name: str
+    #: the :class:`~deltacl.learners.base.Learner` class ``make_learner`` builds (selection
+    #: and the M study ask it); its ``name`` labels rows and file names
+    learner_cls: type[Learner]
     norm_source: str = "calibration"
     seed: int = 0
     progress: bool = True
@@ -52,6 +54,11 @@ class StudyConfig:
     #: the learner's configured constructor arguments it starts from
     selection: Any = None
     base_params: dict = field(default_factory=dict)
+
+    @property
+    def learner_name(self) -> str:
+        """``learner_cls.name``, for result rows and file names."""
+        return self.learner_cls.name
 
 
 @dataclass(frozen=True)
@@ -192,7 +199,8 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
     """Select on the first day's calibration split, or reuse a selection stored by an earlier run.
 
     Writes ``<folder>/<subject>__day<d>__<learner>.csv`` (every grid point and fold),
-    ``.json`` (the choice) and, for RF-RLSC with an M study configured, ``__m_study.csv``.
+    ``.json`` (the choice) and, for a class with ``supports_m_study`` (RF-RLSC) and an M study
+    configured, ``__m_study.csv``.
     """
     stem = f"{subject}__day{first_day}__{config.learner_name}"
     chosen_file = folder / f"{stem}.json"
@@ -202,7 +210,7 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
             return record["chosen"], record
     ensure_folder(folder)
     cal = first.calibration
-    result = config.selection.select(config.learner_name, config.base_params, cal.x, cal.y, cal.repetitions)
+    result = config.selection.select(config.learner_cls, config.base_params, cal.x, cal.y, cal.repetitions)
     if result.rows:
         result.to_csv(folder / f"{stem}.csv")
     record = {
@@ -225,8 +233,8 @@ def select_hyperparameters(folder: Path, subject: str, first_day: int, first: Ex
         "skipped_points": sum(1 for r in result.rows if r.note),
         "elapsed_s": result.elapsed_s,
     }
-    if config.learner_name == "rf_rlsc" and config.selection.m_study_n_features:
-        study = config.selection.m_study({**config.base_params, **result.params}, cal.x, cal.y, cal.repetitions, lam=result.params.get("lam"), gamma=result.params.get("gamma"))
+    if config.learner_cls.supports_m_study and config.selection.m_study_n_features:
+        study = config.selection.m_study(config.learner_cls, {**config.base_params, **result.params}, cal.x, cal.y, cal.repetitions, lam=result.params.get("lam"), gamma=result.params.get("gamma"))
         rows = study.to_rows()
         import csv
 

@@ -5,10 +5,12 @@
   segment with a gap of ``window / hop - 1`` windows); :func:`make_folds` adapts them to short
   data and says what it used.
 * :mod:`~deltacl.selection.search` — generic grid search, ``mean - 2 std`` scoring, and the
-  tie rules (``margin`` by default; ``squared_error``, ``simplicity`` — the strongest
-  regularization / smallest model, :func:`simplicity_key` — and ``least_regularized``).
-* :mod:`~deltacl.selection.rlsc_fast` — RLSC / RF-RLSC: all lambdas of a fold from one
-  eigendecomposition; the accuracy-vs-M study with the exact Gaussian kernel as bound.
+  tie rules (``margin`` by default; ``squared_error``, ``simplicity`` — the learner class's
+  own order, strongest regularization / smallest model first, :func:`simplicity_key` — and
+  ``least_regularized``).
+* :mod:`~deltacl.selection.rlsc_fast` — ridge learner classes with ``fast_cv_keys`` (RLSC,
+  RF-RLSC): all lambdas of a fold from one eigendecomposition; the accuracy-vs-M study
+  (classes with ``supports_m_study``) with the exact Gaussian kernel as bound.
 * :mod:`~deltacl.selection.grids` — the YAML grid generators (``logspace``, ``range``, ...).
 * :class:`ModelSelection` — the ``selection=`` config group (``paper``, ``fast``).
 """

@@ -4,11 +4,17 @@
 for quick runs) instantiate :class:`ModelSelection`; ``conf/selection/none.yaml`` has no
 target (``name: none``: the learner config's values are used as written).
 
+Every entry point takes the learner *class*: its grid is the class's
+``hyperparameter_grid()`` unless the config's ``grids.<learner_cls.name>`` replaces it, its
+tie-break order is the class's ``simplicity``, and its fast path (if any) the class's
+``fast_cv_keys`` / ``fast_cv_features``.
+
 Example:
+    >>> from deltacl.learners import RLSC
     >>> sel = ModelSelection(name="demo", n_folds=4, grids={"rlsc": {"lam": {"logspace": [-2, 1, 4]}}})
     >>> y = torch.arange(3).repeat_interleave(16); reps = torch.arange(2).repeat_interleave(8).repeat(3)
     >>> x = torch.rand(48, 4, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
-    >>> res = sel.select("rlsc", {"lam": 1.0, "forgetting": 1.0}, x, y, reps)
+    >>> res = sel.select(RLSC, {"lam": 1.0, "forgetting": 1.0}, x, y, reps)
     >>> res.method, len(res.rows), sorted(res.params)
     ('fast', 4, ['forgetting', 'lam'])
 """
@@ -22,10 +28,11 @@ from typing import Any
 import torch
 
 from deltacl.errors import ConfigError
+from deltacl.learners.base import Learner
 from deltacl.selection.folds import FOLD_RULES, Fold, FoldPlan, make_folds
 from deltacl.selection.grids import expand_grid, grid_size
 from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path, torch_threads
-from deltacl.selection.search import PENALTY, TIE_BREAKS, TIE_TOL, SearchResult, learner_class, grid_search, no_search
+from deltacl.selection.search import PENALTY, TIE_BREAKS, TIE_TOL, SearchResult, grid_search, no_search
 
 
 def _plain(value: Any) -> Any:
@@ -65,11 +72,14 @@ class ModelSelection:
         std_ddof: delta degrees of freedom of that std (0: population std).
         tie_tol: scores within this of the best are tied (then the simplest wins, see
             :func:`~deltacl.selection.search.simplicity_key`).
-        fast_path: use :mod:`~deltacl.selection.rlsc_fast` for ``rlsc`` / ``rf_rlsc``.
-        grids: ``{learner name: {parameter: values or generator}}`` (see
-            :mod:`~deltacl.selection.grids`). A learner missing here is searched over its
-            class's ``hyperparameter_grid()``; ``{}`` means no search.
-        m_study: ``{"n_features": [...]}`` of the RF-RLSC accuracy-vs-M study, optionally with
+        fast_path: use :mod:`~deltacl.selection.rlsc_fast` for a class with ``fast_cv_keys``
+            (RLSC, RF-RLSC) when they cover the grid.
+        grids: ``{learner_cls.name: {parameter: values or generator}}`` (see
+            :mod:`~deltacl.selection.grids`), each replacing that class's own
+            ``hyperparameter_grid()``; a learner missing here is searched over its class's
+            grid; ``{}`` means no search.
+        m_study: ``{"n_features": [...]}`` of the accuracy-vs-M study (learner classes with
+            ``supports_m_study``, i.e. RF-RLSC), optionally with
             fixed ``lam`` / ``gamma`` (default: the values passed to :meth:`m_study`).
         threads: torch threads while searching (restored after; ``None``: unchanged). The
             configs use 1: on a shared 2-core machine the fast path's ``eigh`` (n ~ 400) runs
@@ -146,12 +156,13 @@ class ModelSelection:
         }
 
     # -- pieces -----------------------------------------------------------------------
-    def grid_for(self, learner_name: str) -> dict[str, list[Any]]:
-        """The expanded grid of a learner: from the config, else its class's ``hyperparameter_grid()``."""
-        if learner_name in self.grids:
-            return self.grids[learner_name]
-        cls = learner_class(learner_name)
-        return expand_grid(cls.hyperparameter_grid(), f"{learner_name}.hyperparameter_grid()") if cls is not None else {}
+    def grid_for(self, learner_cls: type[Learner]) -> dict[str, list[Any]]:
+        """The expanded grid of a learner class: ``grids[learner_cls.name]`` from the config,
+        else the class's own ``hyperparameter_grid()``."""
+        cls = _learner_class(learner_cls)
+        if cls.name in self.grids:
+            return self.grids[cls.name]
+        return expand_grid(cls.hyperparameter_grid(), f"{cls.__name__}.hyperparameter_grid()")
 
     def make_folds(self, y: torch.Tensor, repetitions: torch.Tensor) -> list[Fold]:
         """The configured folds of a calibration split (see :mod:`~deltacl.selection.folds`)."""
@@ -162,11 +173,11 @@ class ModelSelection:
         return make_folds(self.fold_rule, y, repetitions, self.folds, self.gap)
 
     # -- the entry points ---------------------------------------------------------------
-    def select(self, learner_name: str, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> SearchResult:
-        """Choose the hyperparameters of ``learner_name`` on one calibration split.
+    def select(self, learner_cls: type[Learner], base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> SearchResult:
+        """Choose the hyperparameters of ``learner_cls`` on one calibration split.
 
         Args:
-            learner_name: registry name (``"rlsc"``, ``"rf_rlsc"``, ``"knn"``, ...).
+            learner_cls: the :class:`~deltacl.learners.base.Learner` class (``RLSC``, ``KNN``, ...).
             base_params: the learner's constructor arguments (grid values override them; a
                 Hydra config is accepted, ``_target_`` dropped).
             x: ``(n, d)`` normalized features, y: ``(n,)`` labels, repetitions: ``(n,)``, in
@@ -176,34 +187,36 @@ class ModelSelection:
             a :class:`SearchResult`; ``result.params`` builds the chosen learner. A learner
             with an empty grid returns ``base_params`` unsearched (``method == "none"``).
         """
+        cls = _learner_class(learner_cls)
         base = base_params_from_config(base_params)
-        grid = self.grid_for(learner_name)
+        grid = self.grid_for(cls)
         if not grid:
-            return no_search(learner_name, base)
-        cls = learner_class(learner_name)
-        if cls is None:
-            from deltacl.learners import registry
-
-            raise ConfigError("learner", f"a registered learner to select, one of {sorted(registry())}", learner_name)
-        self.check(learner_name, base, n_inputs=int(x.shape[1]) if x.ndim == 2 else None, n_train=int(x.shape[0]))
+            return no_search(cls, base)
+        self.check(cls, base, n_inputs=int(x.shape[1]) if x.ndim == 2 else None, n_train=int(x.shape[0]))
         x, y, repetitions = _check_data(x, y, repetitions)
         plan = self.plan_folds(y, repetitions)
         options = {"penalty": self.penalty, "ddof": self.std_ddof, "tol": self.tie_tol, "tie_break": self.tie_break}
         with torch_threads(self.threads):
-            if self.fast_path and supports_fast_path(learner_name, grid):
-                result = rlsc_grid_search(learner_name, base, grid, x, y, plan.folds, **options)
+            if self.fast_path and supports_fast_path(cls, grid):
+                result = rlsc_grid_search(cls, base, grid, x, y, plan.folds, **options)
             else:
-                result = grid_search(cls, base, grid, x, y, plan.folds, learner_name=learner_name, **options)
+                result = grid_search(cls, base, grid, x, y, plan.folds, **options)
         result.extra.update(self.describe())
         result.extra.update(folds=plan.n_folds, gap=plan.gap, fold_note=plan.note)
         return result
 
-    def m_study(self, base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor, lam: float | None = None, gamma: float | None = None) -> FeatureCountStudy:
-        """RF-RLSC CV score vs M (``m_study.n_features``) with the exact-kernel upper bound.
+    def m_study(
+        self, learner_cls: type[Learner], base_params: Mapping[str, Any], x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor, lam: float | None = None, gamma: float | None = None
+    ) -> FeatureCountStudy:
+        """CV score vs M (``m_study.n_features``) of a class with ``supports_m_study`` (RF-RLSC),
+        with the exact-kernel upper bound.
 
         ``lam`` / ``gamma``: the config's ``m_study`` values, else these arguments, else
         ``base_params``' (e.g. pass the values a first :meth:`select` chose).
         """
+        cls = _learner_class(learner_cls)
+        if not cls.supports_m_study:
+            raise ConfigError("selection.m_study", f"a learner on random Fourier features (supports_m_study), not {cls.__name__}", cls.name)
         if not self.m_study_n_features:
             raise ConfigError("selection.m_study.n_features", "a list of M values for the accuracy-vs-M study")
         base = base_params_from_config(base_params)
@@ -213,9 +226,9 @@ class ModelSelection:
             raise ConfigError("selection.m_study", "lam and gamma (in the config, the arguments or base_params)", {"lam": lam, "gamma": gamma})
         x, y, repetitions = _check_data(x, y, repetitions)
         with torch_threads(self.threads):
-            return feature_count_study(x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
+            return feature_count_study(cls, x, y, self.make_folds(y, repetitions), self.m_study_n_features, float(lam), float(gamma), base_params=base, penalty=self.penalty, ddof=self.std_ddof)
 
-    def check(self, learner_name: str, base_params: Mapping[str, Any], n_inputs: int | None = None, n_train: int | None = None, calibration_repetitions: int | None = None) -> None:
+    def check(self, learner_cls: type[Learner], base_params: Mapping[str, Any], n_inputs: int | None = None, n_train: int | None = None, calibration_repetitions: int | None = None) -> None:
         """Everything about this selection that the config alone decides, before any data:
         grid keys and values (each value builds the learner; a refusal names
         ``selection.grids.<learner>.<key>``), the fold rule against the calibration
@@ -226,36 +239,42 @@ class ModelSelection:
                 f"'blocks' with scenario.calibration_repetitions = {calibration_repetitions} (segment-out folds hold out whole repetitions: every class needs 2+)",
                 self.fold_rule,
             )
-        grid = self.grid_for(learner_name)
+        cls = _learner_class(learner_cls)
+        grid = self.grid_for(cls)
         if not grid:
             return
-        cls = learner_class(learner_name)
-        if cls is None:
-            return
-        self._check_grid_keys(learner_name, cls, grid)
+        self._check_grid_keys(cls, grid)
         base = base_params_from_config(base_params)
         for key, values in grid.items():
             for value in values:
                 try:
                     cls(**{**base, key: value})
                 except (ValueError, TypeError) as exc:
-                    raise ConfigError(f"selection.grids.{learner_name}.{key}", f"values {cls.__name__} accepts ({exc})", value) from None
-        memory_key = getattr(cls, "memory_key", None)
+                    raise ConfigError(f"selection.grids.{cls.name}.{key}", f"values {cls.__name__} accepts ({exc})", value) from None
+        memory_key = cls.memory_key
         if n_inputs is not None and n_train is not None and memory_key in grid:
             from deltacl.learners.memory import check_memory
 
             largest = cls(**{**base, memory_key: max(grid[memory_key])})
-            check_memory(largest, n_inputs, n_train, key=f"selection.grids.{learner_name}.{memory_key}")
+            check_memory(largest, n_inputs, n_train, key=f"selection.grids.{cls.name}.{memory_key}")
 
     @staticmethod
-    def _check_grid_keys(learner_name: str, cls: type, grid: Mapping[str, Any]) -> None:
+    def _check_grid_keys(cls: type[Learner], grid: Mapping[str, Any]) -> None:
         signature = inspect.signature(cls.__init__)
         if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values()):
             return
         accepted = set(signature.parameters) - {"self"}
         unknown = [k for k in grid if k not in accepted]
         if unknown:
-            raise ConfigError(f"selection.grids.{learner_name}.{unknown[0]}", f"a constructor argument of {cls.__name__}: one of {sorted(accepted)}", unknown[0])
+            raise ConfigError(f"selection.grids.{cls.name}.{unknown[0]}", f"a constructor argument of {cls.__name__}: one of {sorted(accepted)}", unknown[0])
+
+
+def _learner_class(learner_cls: object) -> type[Learner]:
+    """``learner_cls`` itself when it is a Learner class; a TypeError for anything else (a
+    registry name from the old API included: the selection takes the class)."""
+    if not (isinstance(learner_cls, type) and issubclass(learner_cls, Learner)):
+        raise TypeError(f"ModelSelection: expected a Learner class (e.g. deltacl.learners.RLSC), got {learner_cls!r}")
+    return learner_cls
 
 
 def _check_data(x: torch.Tensor, y: torch.Tensor, repetitions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -14,9 +14,12 @@ Fourier features for RF-RLSC) and a fold with training rows ``tr`` and validatio
 Either way the scores of all ``L`` lambdas are ``left @ (d_lambda * right)``: one batched
 matmul ``(n_va, r) x (L, r, c)``, then argmax and a batched balanced accuracy. The cheaper
 side (``r = min(m, n_tr)``) is used. Per feature-map setting (gamma, M, seed) the features
-of all windows are computed once, with the learner's own feature map (same seed, so the
-chosen setting reproduces ``RFRLSC(lam, gamma, n_features, seed)`` exactly), and each fold
-slices them; in the dual case the ``(n, n)`` Gram ``Phi Phi^T`` is formed once and sliced.
+of all windows are computed once by the learner class itself
+(:meth:`~deltacl.learners.base.Learner.fast_cv_features`, the map ``fit`` builds, same seed,
+so the chosen setting reproduces e.g. ``RFRLSC(lam, gamma, n_features, seed)`` exactly), and
+each fold slices them; in the dual case the ``(n, n)`` Gram ``Phi Phi^T`` is formed once and
+sliced. Which grid keys a class can search this way is its
+:attr:`~deltacl.learners.base.Learner.fast_cv_keys`.
 
 The exact Gaussian-kernel RLSC (kernel ridge with ``exp(-gamma ||x - x'||^2)``) is the
 same dual computation with the exact kernel, and gives the upper bound of the
@@ -27,7 +30,8 @@ Example:
     >>> y = torch.arange(3).repeat_interleave(16); reps = torch.arange(2).repeat_interleave(8).repeat(3)
     >>> x = torch.rand(48, 4, generator=torch.Generator().manual_seed(0), dtype=torch.float64) + y[:, None]
     >>> folds = segment_block_folds(y, reps, 4, gap=1)
-    >>> res = rlsc_grid_search("rf_rlsc", {"n_features": 20}, {"lam": [0.01, 1.0], "gamma": [0.1, 1.0]}, x, y, folds)
+    >>> from deltacl.learners import RFRLSC
+    >>> res = rlsc_grid_search(RFRLSC, {"n_features": 20}, {"lam": [0.01, 1.0], "gamma": [0.1, 1.0]}, x, y, folds)
     >>> res.method, len(res.rows)
     ('fast', 4)
 """
@@ -44,23 +48,20 @@ import numpy as np
 import torch
 
 from deltacl.errors import ConfigError
-from deltacl.learners.base import one_hot
-from deltacl.learners.rf_rlsc import RFRLSC
-from deltacl.learners.rlsc import RLSC
+from deltacl.learners.base import Learner, one_hot
 from deltacl.selection.folds import Fold
 from deltacl.selection.grids import grid_points
 from deltacl.selection.search import PENALTY, TIE_TOL, Row, SearchResult, choose, no_search
 
 _F64 = torch.float64
-#: learners with a fast path, and the grid parameters it can vary.
-FAST_PARAMS: dict[str, tuple[str, ...]] = {"rlsc": ("lam",), "rf_rlsc": ("lam", "gamma", "n_features", "seed")}
-_CLASSES = {"rlsc": RLSC, "rf_rlsc": RFRLSC}
 SIDES = ("auto", "primal", "dual")
 
 
-def supports_fast_path(learner_name: str, grid: Mapping[str, Any]) -> bool:
-    """Whether :func:`rlsc_grid_search` can search ``grid`` for ``learner_name``."""
-    return learner_name in FAST_PARAMS and set(grid) <= set(FAST_PARAMS[learner_name])
+def supports_fast_path(learner_cls: type[Learner], grid: Mapping[str, Any]) -> bool:
+    """Whether :func:`rlsc_grid_search` can search ``grid`` for ``learner_cls`` (its
+    :attr:`~deltacl.learners.base.Learner.fast_cv_keys` hold every grid key)."""
+    keys = set(learner_cls.fast_cv_keys)
+    return bool(keys) and set(grid) <= keys
 
 
 # -- one fold, all lambdas --------------------------------------------------------------
@@ -171,15 +172,8 @@ def torch_threads(n: int | None) -> Iterator[None]:
         torch.set_num_threads(saved)
 
 
-def feature_matrix(learner_name: str, params: Mapping[str, Any], x: torch.Tensor) -> torch.Tensor:
-    """``(n, m)`` float64 features of ``x: (n, d)`` exactly as ``learner(**params).fit`` maps them."""
-    model = _CLASSES[learner_name](**params)
-    model.reset(int(x.shape[1]))
-    return model.transform(x)
-
-
 def rlsc_grid_search(
-    learner_name: str,
+    learner_cls: type[Learner],
     base_params: Mapping[str, Any],
     grid: Mapping[str, list[Any]],
     x: torch.Tensor,
@@ -193,7 +187,7 @@ def rlsc_grid_search(
     num_threads: int | None = None,
     tie_break: str = "simplicity",
 ) -> SearchResult:
-    """The fast path of :func:`~deltacl.selection.search.grid_search` for ``rlsc`` / ``rf_rlsc``.
+    """The fast path of :func:`~deltacl.selection.search.grid_search` for a ridge learner class.
 
     Same arguments and result (rows in grid order, same scoring and tie-break), computed
     with one eigendecomposition per (feature-map setting, fold). ``side``: ``"auto"``
@@ -202,30 +196,31 @@ def rlsc_grid_search(
     machine 1 thread can be several times faster: LAPACK's ``eigh`` at n ~ 400 spends
     most of its time synchronizing threads when the cores are shared.
     """
-    if not supports_fast_path(learner_name, grid):
-        raise ValueError(f"rlsc_fast: no fast path for {learner_name!r} over {sorted(grid)}; it varies only {FAST_PARAMS.get(learner_name, ())}")
+    name = learner_cls.name
+    if not supports_fast_path(learner_cls, grid):
+        raise ValueError(f"rlsc_fast: no fast path for {learner_cls.__name__} over {sorted(grid)}; it varies only {learner_cls.fast_cv_keys}")
     if not grid:
-        return no_search(learner_name, base_params, len(folds))
+        return no_search(learner_cls, base_params, len(folds))
     start = time.perf_counter()
     base = dict(base_params)
-    lams = [float(v) for v in grid["lam"]] if "lam" in grid else [float(_CLASSES[learner_name](**base).lam)]
+    lams = [float(v) for v in grid["lam"]] if "lam" in grid else [learner_cls.grid_value(base, "lam")]
     bad = [v for v in lams if not 0 < v < float("inf")]
     if bad:
-        raise ConfigError(f"selection.grids.{learner_name}.lam", "finite lambdas > 0", bad)
+        raise ConfigError(f"selection.grids.{name}.lam", "finite lambdas > 0", bad)
     lam_t = torch.tensor(lams, dtype=_F64)
     others = {k: v for k, v in grid.items() if k != "lam"}
     accuracies: dict[tuple, np.ndarray] = {}
     with torch_threads(num_threads):
         for combo in grid_points(others):
-            phi = feature_matrix(learner_name, {**base, **combo, "lam": lams[0]}, x)
+            phi = learner_cls.fast_cv_features({**base, **combo, "lam": lams[0]}, x)
             accuracies[tuple(combo.values())] = fold_evaluations(phi, y, folds, lam_t, side)
     rows = []
     for point in grid_points(grid):
         lam_index = lams.index(float(point["lam"])) if "lam" in point else 0
         acc, sq, margin = (a[lam_index] for a in accuracies[tuple(point[k] for k in others)])
         rows.append(Row(point, tuple(float(a) for a in acc), penalty, ddof, tuple(float(v) for v in sq), tuple(float(v) for v in margin)))
-    index = choose(learner_name, rows, tol, tie_break=tie_break)
-    return SearchResult(learner_name, base, {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "fast", len(folds))
+    index = choose(learner_cls, rows, tol, tie_break=tie_break)
+    return SearchResult(name, base, {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "fast", len(folds))
 
 
 # -- exact kernel RLSC and the accuracy-vs-M study --------------------------------------
@@ -244,7 +239,8 @@ def kernel_rlsc_cv(x: torch.Tensor, y: torch.Tensor, folds: Sequence[Fold], lam:
 
 @dataclass
 class FeatureCountStudy:
-    """CV score vs M for RF-RLSC at fixed (lambda, gamma), with the exact kernel as upper bound.
+    """CV score vs M for a random-feature ridge learner (RF-RLSC) at fixed (lambda, gamma),
+    with the exact kernel as upper bound.
 
     Attributes:
         curve: the search over ``{"n_features": [...]}`` (``curve.curve("n_features")``).
@@ -257,10 +253,11 @@ class FeatureCountStudy:
     gamma: float
 
     def to_rows(self) -> list[dict[str, Any]]:
-        """One row per M (``model = "rf_rlsc"``) and one for the kernel (``model = "kernel_rlsc"``, ``n_features = None``)."""
+        """One row per M (``model`` = the learner's name, e.g. ``rf_rlsc``) and one for the kernel
+        (``model = "kernel_rlsc"``, ``n_features = None``)."""
         out = []
         for r in self.curve.rows:
-            out.append(self._row("rf_rlsc", r.params["n_features"], r))
+            out.append(self._row(self.curve.learner, r.params["n_features"], r))
         out.append(self._row("kernel_rlsc", None, self.kernel))
         return out
 
@@ -271,6 +268,7 @@ class FeatureCountStudy:
 
 
 def feature_count_study(
+    learner_cls: type[Learner],
     x: torch.Tensor,
     y: torch.Tensor,
     folds: Sequence[Fold],
@@ -282,15 +280,21 @@ def feature_count_study(
     penalty: float = PENALTY,
     ddof: int = 0,
 ) -> FeatureCountStudy:
-    """Accuracy vs M (SPEC §5: M in 10..1000) at fixed ``lam``, ``gamma``; ``x: (n, d)``, ``y: (n,)``."""
+    """Accuracy vs M (SPEC §5: M in 10..1000) at fixed ``lam``, ``gamma``; ``x: (n, d)``, ``y: (n,)``.
+
+    ``learner_cls``: a class with :attr:`~deltacl.learners.base.Learner.supports_m_study`
+    (ridge on ``n_features`` random Fourier features of the Gaussian kernel ``gamma``).
+    """
+    if not learner_cls.supports_m_study:
+        raise ValueError(f"feature_count_study: {learner_cls.__name__} is not ridge on random Fourier features (supports_m_study is False)")
     base = {**(base_params or {}), "lam": float(lam), "gamma": float(gamma)}
-    curve = rlsc_grid_search("rf_rlsc", base, {"n_features": [int(m) for m in n_features]}, x, y, folds, penalty=penalty, ddof=ddof)
+    curve = rlsc_grid_search(learner_cls, base, {"n_features": [int(m) for m in n_features]}, x, y, folds, penalty=penalty, ddof=ddof)
     kernel = kernel_rlsc_cv(x, y, folds, lam, gamma, penalty=penalty, ddof=ddof)
     return FeatureCountStudy(curve, kernel, float(lam), float(gamma))
 
 
 __all__ = [
-    "FAST_PARAMS", "FeatureCountStudy", "FoldSpectrum", "balanced_accuracies", "dual_spectrum", "feature_count_study",
-    "feature_matrix", "fold_accuracies", "fold_evaluations", "gaussian_kernel", "kernel_rlsc_cv", "primal_spectrum", "rlsc_grid_search",
+    "FeatureCountStudy", "FoldSpectrum", "balanced_accuracies", "dual_spectrum", "feature_count_study",
+    "fold_accuracies", "fold_evaluations", "gaussian_kernel", "kernel_rlsc_cv", "primal_spectrum", "rlsc_grid_search",
     "supports_fast_path",
 ]

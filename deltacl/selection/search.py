@@ -13,8 +13,8 @@ tied, and the tie rule (``selection.tie_break``, :data:`TIE_BREAKS`) decides amo
   well-separated models that held up best on later days;
 * ``squared_error``: the lowest mean validation squared error of the class scores against
   one-hot targets (the loss RLSC minimizes; a Brier score for probability scores);
-* ``simplicity``: the smallest :func:`simplicity_key` (strongest regularization / smallest
-  model, the rule of deltacl 0.1);
+* ``simplicity``: the smallest :func:`simplicity_key`, the learner class's own order
+  (strongest regularization / smallest model, the rule of deltacl 0.1);
 * ``least_regularized``: the largest :func:`simplicity_key`.
 
 Remaining ties go to the simplest model, then to the earliest grid point. CV scores often
@@ -26,9 +26,10 @@ Example:
     ...         Row({"lam": 1.0}, (0.9, 1.0))]
     >>> round(rows[2].mean, 6), round(rows[2].std, 6), round(rows[2].score, 6)
     (0.95, 0.05, 0.85)
-    >>> rows[choose("rlsc", rows, tie_break="simplicity")].params  # tie at 1.0: the strongest regularization
+    >>> from deltacl.learners import RLSC
+    >>> rows[choose(RLSC, rows, tie_break="simplicity")].params  # tie at 1.0: the strongest regularization
     {'lam': 10.0}
-    >>> rows[choose("rlsc", rows, tie_break="squared_error")].params  # tie at 1.0: the smaller validation error
+    >>> rows[choose(RLSC, rows, tie_break="squared_error")].params  # tie at 1.0: the smaller validation error
     {'lam': 0.1}
 """
 
@@ -37,7 +38,7 @@ from __future__ import annotations
 import csv
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,89 +57,24 @@ TIE_BREAKS = ("margin", "squared_error", "simplicity", "least_regularized")
 
 
 # -- the tie-break rule -----------------------------------------------------------------
-def _num(params: Mapping[str, Any], *names: str, default: float = 0.0) -> float:
-    for name in names:
-        if name in params and params[name] is not None:
-            return float(params[name])
-    return default
-
-
-def _mlp_key(params: Mapping[str, Any]) -> tuple:
-    """Fewer hidden layers, then fewer units (SPEC §5).
-
-    Accepts either a list of layer widths (``hidden_sizes`` / ``hidden_layer_sizes`` /
-    ``hidden``) or a layer count (``hidden_layers`` / ``n_layers`` / ``layers``) with one
-    width (``units`` / ``hidden_units`` / ``n_units`` / ``width``). (``baselines.mlp.MLP``
-    defines its own ``simplicity`` with the same order, which takes precedence.)
-    """
-    for name in ("hidden_sizes", "hidden_layer_sizes", "hidden"):
-        sizes = params.get(name)
-        if isinstance(sizes, (list, tuple)):
-            return (len(sizes), sum(float(s) for s in sizes), tuple(float(s) for s in sizes))
-    return (_num(params, "hidden_layers", "n_layers", "layers"), _num(params, "units", "hidden_units", "n_units", "width"))
-
-
-#: ``{learner name: params -> key}``, smaller = simpler (stronger regularization / smaller model).
-SIMPLICITY_RULES: dict[str, Callable[[Mapping[str, Any]], tuple]] = {
-    # ridge: a larger lambda is a stronger regularization
-    "rlsc": lambda p: (-_num(p, "lam"),),
-    # then a smaller gamma is a wider, smoother kernel; then fewer random features
-    "rf_rlsc": lambda p: (-_num(p, "lam"), _num(p, "gamma"), _num(p, "n_features", "M")),
-    # a larger k averages more neighbours: a smoother, lower-variance decision rule (the
-    # kNN model's size is its reference set, the same for every k, so smoothness decides)
-    "knn": lambda p: (-_num(p, "k", "n_neighbors"),),
-    "mlp": _mlp_key,
-    # fewer trees is a smaller model
-    "random_forest": lambda p: (_num(p, "n_trees", "n_estimators", "T"),),
-    # a smaller C is a stronger regularization (C = 1 / lambda); then a wider kernel; then fewer features
-    "rf_svm": lambda p: (_num(p, "C", "c"), _num(p, "gamma"), _num(p, "n_features", "M")),
-    "lda": lambda p: (),
-}
-SIMPLICITY_RULES["rfor"] = SIMPLICITY_RULES["random_forest"]
-
-
-def simplicity_key(learner_name: str, params: Mapping[str, Any], learner_cls: type | None = None) -> tuple:
+def simplicity_key(learner_cls: type[Learner], params: Mapping[str, Any]) -> tuple:
     """Sort key of a grid point's ``params``: smaller = simpler; the tie-break of every search.
 
-    A learner class with a classmethod ``simplicity(params) -> tuple`` defines its own key;
-    otherwise :data:`SIMPLICITY_RULES` (RLSC: larger lambda; RF-RLSC: larger lambda, then
-    smaller gamma, then fewer features; kNN: larger k; MLP: fewer layers, then fewer units;
-    random forest: fewer trees; RF-SVM: smaller C, then smaller gamma, then fewer features);
-    unknown learners get ``()`` so the grid order decides. Remaining ties: the earliest
-    grid point.
-
-    Why larger k for kNN: every k stores the same reference set, so "smallest model" does
-    not apply; a larger k averages more neighbours, the smoother, lower-variance rule,
-    which is kNN's form of stronger regularization. (On saturated CV scores this picks the
-    largest k that still scores 1.0, where the paper reports k* of 1-2 for its own tie rule.)
+    The learner class defines it (:meth:`~deltacl.learners.base.Learner.simplicity`, e.g.
+    RLSC: larger lambda; RF-RLSC: larger lambda, then smaller gamma, then fewer features;
+    kNN: larger k; MLP: fewer layers, then fewer units; random forest: fewer trees;
+    RF-SVM: smaller C, then smaller gamma, then fewer features); ``()`` lets the grid order
+    decide. Remaining ties: the earliest grid point.
 
     Example:
-        >>> simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 0.1}) < simplicity_key("rf_rlsc", {"lam": 1.0, "gamma": 1.0})
+        >>> from deltacl.baselines.mlp import MLP
+        >>> from deltacl.learners import RFRLSC
+        >>> simplicity_key(RFRLSC, {"lam": 1.0, "gamma": 0.1}) < simplicity_key(RFRLSC, {"lam": 1.0, "gamma": 1.0})
         True
-        >>> simplicity_key("mlp", {"hidden_layers": 1, "units": 100}) < simplicity_key("mlp", {"hidden_layers": 2, "units": 25})
+        >>> simplicity_key(MLP, {"hidden_layers": 1, "units": 100}) < simplicity_key(MLP, {"hidden_layers": 2, "units": 25})
         True
     """
-    cls = learner_cls if learner_cls is not None else learner_class(learner_name)
-    hook = getattr(cls, "simplicity", None) if cls is not None else None
-    if callable(hook):
-        return tuple(hook(dict(params)))
-    rule = SIMPLICITY_RULES.get(learner_name)
-    return rule(params) if rule is not None else ()
-
-
-def learner_class(learner_name: str) -> type | None:
-    """The learner class of a registry name, or ``None`` (RLSC and RF-RLSC without the registry)."""
-    from deltacl.learners import RFRLSC, RLSC
-
-    builtin = {RLSC.name: RLSC, RFRLSC.name: RFRLSC}
-    if learner_name in builtin:
-        return builtin[learner_name]
-    try:
-        from deltacl.learners import registry
-
-        return registry().get(learner_name)
-    except Exception:  # a baseline module being edited must not break the tie-break of others
-        return None
+    return tuple(learner_cls.simplicity(dict(params)))
 
 
 # -- scoring ----------------------------------------------------------------------------
@@ -181,7 +117,7 @@ class Row:
         return self.mean - self.penalty * self.std
 
 
-def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner_cls: type | None = None, tie_break: str = "simplicity") -> int:
+def choose(learner_cls: type[Learner], rows: Sequence[Row], tol: float = TIE_TOL, tie_break: str = "simplicity") -> int:
     """Index of the chosen row: best score; ties within ``tol`` by ``tie_break`` (module
     docstring), then to the simplest, then the first. NaN rows (unscored points) never win."""
     if tie_break not in TIE_BREAKS:
@@ -191,14 +127,14 @@ def choose(learner_name: str, rows: Sequence[Row], tol: float = TIE_TOL, learner
     scores = np.array([r.score for r in rows])
     if np.isnan(scores).all():
         raise UnsupportedSetting(
-            f"selection.grids.{learner_name}: no grid point could be scored on this calibration split"
+            f"selection.grids.{learner_cls.name}: no grid point could be scored on this calibration split"
             + (f" (e.g. {rows[0].note.removeprefix('skipped: ')})" if rows[0].note else "")
         )
     best = np.nanmax(scores)
     tied = [i for i, s in enumerate(scores) if s >= best - tol]
 
     def simple(i: int) -> tuple:
-        return simplicity_key(learner_name, rows[i].params, learner_cls)
+        return simplicity_key(learner_cls, rows[i].params)
 
     def secondary(i: int) -> tuple:
         if tie_break == "squared_error":
@@ -239,7 +175,8 @@ class SearchResult:
     """Outcome of one search.
 
     Attributes:
-        learner: registry name. ``base_params``: the parameters every grid point starts from.
+        learner: the learner class's ``name`` (for rows and file names). ``base_params``: the
+            parameters every grid point starts from.
         grid: ``{parameter: values}`` searched (``{}``: no search). ``rows``: one
             :class:`Row` per grid point, in grid order. ``chosen_index``: the winner's row
             (``None`` without a search). ``elapsed_s``: wall time of the search.
@@ -361,7 +298,6 @@ def grid_search(
     penalty: float = PENALTY,
     ddof: int = 0,
     tol: float = TIE_TOL,
-    learner_name: str | None = None,
     tie_break: str = "simplicity",
 ) -> SearchResult:
     """Score every grid point by a fit per fold (any learner).
@@ -386,9 +322,8 @@ def grid_search(
         >>> len(res.rows), sorted(res.chosen)
         (2, ['lam'])
     """
-    name = learner_name or learner_cls.name
     if not grid:
-        return no_search(name, base_params, len(folds))
+        return no_search(learner_cls, base_params, len(folds))
     start = time.perf_counter()
     rows = []
     for point in grid_points(grid):
@@ -400,13 +335,13 @@ def grid_search(
             continue
         acc, sq, margin = (tuple(float(r[i]) for r in results) for i in range(3))
         rows.append(Row(point, acc, penalty, ddof, sq, margin))
-    index = choose(name, rows, tol, learner_cls, tie_break)
-    return SearchResult(name, dict(base_params), {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "generic", len(folds))
+    index = choose(learner_cls, rows, tol, tie_break)
+    return SearchResult(learner_cls.name, dict(base_params), {k: list(v) for k, v in grid.items()}, rows, index, time.perf_counter() - start, "generic", len(folds))
 
 
-def no_search(learner_name: str, base_params: Mapping[str, Any], n_folds: int = 0) -> SearchResult:
+def no_search(learner_cls: type[Learner], base_params: Mapping[str, Any], n_folds: int = 0) -> SearchResult:
     """The result for a learner without hyperparameters: ``base_params``, nothing scored."""
-    return SearchResult(learner_name, dict(base_params), {}, [], None, 0.0, "none", n_folds)
+    return SearchResult(learner_cls.name, dict(base_params), {}, [], None, 0.0, "none", n_folds)
 
 
-__all__ = ["PENALTY", "TIE_BREAKS", "TIE_TOL", "fold_evaluation", "score_statistics", "SIMPLICITY_RULES", "Row", "SearchResult", "choose", "fold_accuracy", "grid_search", "learner_class", "no_search", "simplicity_key"]
+__all__ = ["PENALTY", "TIE_BREAKS", "TIE_TOL", "fold_evaluation", "score_statistics", "Row", "SearchResult", "choose", "fold_accuracy", "grid_search", "no_search", "simplicity_key"]

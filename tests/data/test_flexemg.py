@@ -341,7 +341,7 @@ def test_real_days_study_end_to_end(tmp_path, capsys):
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        summary = run_study(FlexEMGDataset(REAL), SignalChain(band_high=450.0), lambda: RLSC(lam=1.0), DaysScenario(), tmp_path, StudyConfig(learner_name="rlsc", progress=False))
+        summary = run_study(FlexEMGDataset(REAL), SignalChain(band_high=450.0), lambda: RLSC(lam=1.0), DaysScenario(), tmp_path, StudyConfig(learner_cls=RLSC, progress=False))
     with open(tmp_path / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert {r["day"] for r in rows} == {"0", "1", "2"}

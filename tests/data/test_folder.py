@@ -128,7 +128,7 @@ def test_full_study_runs_on_a_folder(tmp_path):
 
     root = write_study(tmp_path / "study")
     ds = FolderDataset(root, subjects=["S01"], fs=FS, powerline=MAINS)
-    summary = run_study(ds, SignalChain(band_high=450.0), lambda: RLSC(lam=0.1), DaysScenario(), tmp_path / "run", StudyConfig(learner_name="rlsc", progress=False, checkpoints=False))
+    summary = run_study(ds, SignalChain(band_high=450.0), lambda: RLSC(lam=0.1), DaysScenario(), tmp_path / "run", StudyConfig(learner_cls=RLSC, progress=False, checkpoints=False))
     with open(tmp_path / "run" / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert {r["day"] for r in rows} == {"0", "1", "2"}

@@ -30,7 +30,7 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("export")
     dataset = SyntheticDelta(cache_dir=root / "cache", **SMALL)
     run_dir = root / "run"
-    run_study(dataset, CHAIN, lambda: RFRLSC(lam=0.01, gamma=0.5, n_features=96, seed=2), DaysScenario(), run_dir, StudyConfig(learner_name="rf_rlsc", progress=False))
+    run_study(dataset, CHAIN, lambda: RFRLSC(lam=0.01, gamma=0.5, n_features=96, seed=2), DaysScenario(), run_dir, StudyConfig(learner_cls=RFRLSC, progress=False))
     ckpt = run_dir / "checkpoints" / "P01__0-1-2__incremental.pt"
     return run_dir, dataset, ckpt
 

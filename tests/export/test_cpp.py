@@ -94,7 +94,7 @@ def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("cpp_export")
     dataset = SyntheticDelta(cache_dir=root / "cache", **SMALL)
     run_dir = root / "run"
-    run_study(dataset, CHAIN, lambda: RFRLSC(lam=0.01, gamma=0.5, n_features=96, seed=2), DaysScenario(), run_dir, StudyConfig(learner_name="rf_rlsc", progress=False))
+    run_study(dataset, CHAIN, lambda: RFRLSC(lam=0.01, gamma=0.5, n_features=96, seed=2), DaysScenario(), run_dir, StudyConfig(learner_cls=RFRLSC, progress=False))
     controller = controller_from_checkpoint(run_dir / "checkpoints" / "P01__0-1-2__incremental.pt", n_vote=5, dtype=torch.float32)
     path = save_controller(controller, root / "controller.pt")
     day = dataset.load_subject("P01")[2]

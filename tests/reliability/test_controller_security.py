@@ -88,7 +88,7 @@ def test_report_cli_on_a_garbage_kpca_sample_exits_2_with_one_line(tmp_path, cap
     data = tmp_path / "data"
     rel.write_delta_study(data, n_subjects=1)
     run = tmp_path / "run"
-    run_study(rel.delta_dataset(data), rel.chain(), lambda: RLSC(lam=0.1), DaysScenario(), run, StudyConfig(learner_name="rlsc", progress=False, checkpoints=False))
+    run_study(rel.delta_dataset(data), rel.chain(), lambda: RLSC(lam=0.1), DaysScenario(), run, StudyConfig(learner_cls=RLSC, progress=False, checkpoints=False))
     sample = next((run / "kpca").glob("*.pt"))
     sample.write_bytes(b"\x80\x04garbage")
     assert main([str(run), "--out", str(tmp_path / "report")]) == 2

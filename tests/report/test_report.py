@@ -23,8 +23,8 @@ def two_runs(tmp_path_factory):
     dataset = SyntheticDelta(cache_dir=root / "cache", **SMALL)
     chain = SignalChain(band_high=450.0)
     scenario = DaysScenario(orders="all", evaluate="summary")
-    for name, make in (("rlsc", lambda: RLSC(lam=1.0)), ("rf_rlsc", lambda: RFRLSC(n_features=64))):
-        run_study(dataset, chain, make, scenario, root / "sweep" / name, StudyConfig(learner_name=name, progress=False, checkpoints=False))
+    for cls, make in ((RLSC, lambda: RLSC(lam=1.0)), (RFRLSC, lambda: RFRLSC(n_features=64))):
+        run_study(dataset, chain, make, scenario, root / "sweep" / cls.name, StudyConfig(learner_cls=cls, progress=False, checkpoints=False))
     return root / "sweep"
 
 

@@ -35,7 +35,7 @@ class MemoryDataset:
 
 
 def study(tmp_path, learner=lambda: RLSC(lam=0.1), **scenario):
-    return run_study(MemoryDataset(), CHAIN, learner, DaysScenario(**scenario), tmp_path, StudyConfig(learner_name="rlsc", progress=False))
+    return run_study(MemoryDataset(), CHAIN, learner, DaysScenario(**scenario), tmp_path, StudyConfig(learner_cls=RLSC, progress=False))
 
 
 def read_rows(path):
@@ -147,7 +147,7 @@ def test_days_with_different_sampling_rates_are_refused(tmp_path):
     ds = MemoryDataset()
     ds.days[2] = make_recording(n_classes=N_CLASSES, n_repetitions=N_REPS, rep_samples=1200, fs=2000.0, day=2)
     with pytest.raises(DataFormatError, match="'fs'"):
-        run_study(ds, CHAIN, lambda: RLSC(), DaysScenario(), tmp_path, StudyConfig(learner_name="rlsc", progress=False))
+        run_study(ds, CHAIN, lambda: RLSC(), DaysScenario(), tmp_path, StudyConfig(learner_cls=RLSC, progress=False))
 
 
 @pytest.mark.parametrize("setting", ["batch", "incremental", "joint"])

@@ -26,7 +26,7 @@ class Days:
 
 def test_selection_runs_per_first_day_and_is_reused(tmp_path):
     selection = ModelSelection(name="tiny", folds="blocks", n_folds=3, gap=3, grids={"rlsc": {"lam": [0.01, 1.0, 100.0]}})
-    config = StudyConfig(learner_name="rlsc", progress=False, selection=selection, base_params={"lam": 5.0})
+    config = StudyConfig(learner_cls=RLSC, progress=False, selection=selection, base_params={"lam": 5.0})
     scenario = DaysScenario(orders="all", settings=["batch", "incremental"], evaluate="summary")
     make = lambda **params: RLSC(**{"lam": 5.0, **params})  # noqa: E731
     summary = run_study(Days(), SignalChain(band_high=450.0), make, scenario, tmp_path, config)

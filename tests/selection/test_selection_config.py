@@ -8,6 +8,8 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from deltacl.app import config_dir
+from deltacl.baselines.knn import KNN
+from deltacl.baselines.lda import LDA
 from deltacl.errors import ConfigError
 from deltacl.learners import RFRLSC, RLSC, registry
 from deltacl.selection import ModelSelection, grid_size
@@ -30,10 +32,35 @@ def test_none_stays_a_plain_name():
     assert dict(cfg.selection) == {"name": "none"}
 
 
+#: ``conf/selection/paper.yaml``'s grids as written before the classes became their single
+#: source (deltacl 642acf8); selection=paper must still search exactly these values
+PAPER_YAML_BEFORE = {
+    "knn": {"k": {"range": [1, 50]}},
+    "mlp": {"hidden_layers": [1, 2, 3], "units": [25, 50, 100]},
+    "random_forest": {"n_trees": {"intspace": [1, 120, 50]}},
+    "rlsc": {"lam": {"logspace": [-4, 3, 50]}},
+    "rf_rlsc": {"n_features": [500], "lam": {"logspace": [-4, 3, 50]}, "gamma": {"geomspace": [5.0e-4, 50.0, 50]}},
+    "rf_svm": {"n_features": [500], "C": {"logspace": [-3, 4, 50]}, "gamma": {"geomspace": [5.0e-4, 50.0, 50]}},
+    "lda": {},
+}
+
+
+def test_paper_searches_exactly_the_grids_it_searched_before_they_moved_to_the_classes():
+    from deltacl.selection import expand_grid
+
+    sel = selection("paper")
+    assert set(registry()) == set(PAPER_YAML_BEFORE)
+    for name, cls in registry().items():
+        before = expand_grid(PAPER_YAML_BEFORE[name], name)
+        assert sel.grid_for(cls) == before, name  # same keys, same order, same values
+    # the YAML keeps only what differs from a class's own grid (M pinned to 500)
+    assert set(sel.grids) == {"rf_rlsc", "rf_svm"}
+
+
 def test_paper_grids_are_exactly_spec_section_5():
     sel = selection("paper")
     assert (sel.folds, sel.gap, sel.penalty) == (10, 3, 2.0)
-    g = sel.grids
+    g = {name: sel.grid_for(cls) for name, cls in registry().items()}
     assert g["knn"] == {"k": list(range(1, 50))}
     assert grid_size(g["mlp"]) == 9 and g["mlp"] == {"hidden_layers": [1, 2, 3], "units": [25, 50, 100]}
     trees = g["random_forest"]["n_trees"]
@@ -50,49 +77,47 @@ def test_paper_grids_are_exactly_spec_section_5():
 
 def test_paper_grids_name_constructor_arguments_of_the_registered_learners():
     sel = selection("paper")
-    for name, cls in registry().items():
-        if name in sel.grids and sel.grids[name]:
-            ModelSelection._check_grid_keys(name, cls, sel.grids[name])
+    for cls in registry().values():
+        ModelSelection._check_grid_keys(cls, sel.grid_for(cls))
 
 
 def test_fast_is_smaller():
     paper, fast = selection("paper"), selection("fast")
-    assert fast.folds == 5 and set(fast.grids) == set(paper.grids)
-    for name in paper.grids:
-        assert grid_size(fast.grids[name]) <= grid_size(paper.grids[name])
-    assert grid_size(fast.grids["rf_rlsc"]) == 64
+    assert fast.folds == 5 and set(fast.grids) == set(registry())
+    for cls in registry().values():
+        assert grid_size(fast.grid_for(cls)) <= grid_size(paper.grid_for(cls))
+    assert grid_size(fast.grid_for(RFRLSC)) == 64
 
 
 def test_select_uses_the_fast_path_and_returns_buildable_params():
     x, y, reps = toy(windows=20)
     sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, grids={"rf_rlsc": {"n_features": [32], "lam": {"logspace": [-3, 1, 3]}, "gamma": {"geomspace": [0.1, 10, 3]}}, "rlsc": {"lam": [0.1, 1.0]}, "lda": {}})
     base = {"_target_": "deltacl.learners.RFRLSC", "lam": 0.01, "gamma": 0.5, "n_features": 500, "seed": 7, "forgetting": 1.0}
-    res = sel.select("rf_rlsc", base, x, y, reps)
+    res = sel.select(RFRLSC, base, x, y, reps)
     assert res.method == "fast" and len(res.rows) == 9 and res.extra["selection"] == "t"
     model = RFRLSC(**res.params)
     assert model.seed == 7 and model.n_random == 32 and "_target_" not in res.params
-    generic = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, fast_path=False, grids=sel.grids).select("rf_rlsc", base, x, y, reps)
+    generic = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, fast_path=False, grids=sel.grids).select(RFRLSC, base, x, y, reps)
     assert generic.method == "generic" and generic.chosen == res.chosen
-    assert sel.select("rlsc", {"lam": 1.0}, x, y, reps).method == "fast"
+    assert sel.select(RLSC, {"lam": 1.0}, x, y, reps).method == "fast"
     # no grid: the base parameters, unsearched
-    none = sel.select("lda", {"shrinkage": 0.0}, x, y, reps)
+    none = sel.select(LDA, {"shrinkage": 0.0}, x, y, reps)
     assert none.method == "none" and none.params == {"shrinkage": 0.0} and none.rows == []
     # a learner missing from the config: its class's own grid
-    assert ModelSelection(n_folds=5).grid_for("rlsc") == {"lam": RLSC.hyperparameter_grid()["lam"]}
+    assert ModelSelection(n_folds=5).grid_for(RLSC) == {"lam": RLSC.hyperparameter_grid()["lam"]}
 
 
 def test_generic_learners_and_clear_errors():
     x, y, reps = toy(windows=20)
-    sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, grids={"knn": {"k": [1, 3]}, "rlsc": {"nope": [1]}, "ghost": {"a": [1, 2]}})
-    if "knn" in registry():
-        res = sel.select("knn", {}, x, y, reps)
-        assert res.method == "generic" and len(res.rows) == 2
+    sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, grids={"knn": {"k": [1, 3]}, "rlsc": {"nope": [1]}})
+    res = sel.select(KNN, {}, x, y, reps)
+    assert res.method == "generic" and len(res.rows) == 2 and res.learner == "knn"
     with pytest.raises(ConfigError, match=r"selection.grids.rlsc.nope"):
-        sel.select("rlsc", {}, x, y, reps)
-    with pytest.raises(ConfigError, match="registered learner"):
-        sel.select("ghost", {}, x, y, reps)
+        sel.select(RLSC, {}, x, y, reps)
+    with pytest.raises(TypeError, match="expected a Learner class"):
+        sel.select("rlsc", {}, x, y, reps)  # a name is not a learner
     with pytest.raises(ValueError, match="share n"):
-        sel.select("knn", {}, x, y[:-1], reps)
+        sel.select(KNN, {}, x, y[:-1], reps)
     with pytest.raises(ConfigError, match="selection.grids.rlsc.lam"):
         ModelSelection(grids={"rlsc": {"lam": {"logspace": [1, 2]}}})
     with pytest.raises(ConfigError, match=r"selection\.n_folds"):
@@ -106,7 +131,11 @@ def test_generic_learners_and_clear_errors():
 def test_m_study_from_the_config():
     x, y, reps = toy(n_classes=3, windows=20, d=4)
     sel = ModelSelection(name="t", folds="blocks", n_folds=5, gap=3, m_study={"n_features": [8, 64]})
-    study = sel.m_study({"lam": 0.1, "gamma": 1.0, "seed": 0}, x, y, reps)
+    study = sel.m_study(RFRLSC, {"lam": 0.1, "gamma": 1.0, "seed": 0}, x, y, reps)
     assert [r.params["n_features"] for r in study.curve.rows] == [8, 64] and 0 <= study.kernel.mean <= 1
+    assert [r["model"] for r in study.to_rows()] == ["rf_rlsc", "rf_rlsc", "kernel_rlsc"]
     with pytest.raises(ConfigError, match="m_study"):
-        ModelSelection(name="t").m_study({"lam": 0.1, "gamma": 1.0}, x, y, reps)
+        ModelSelection(name="t").m_study(RFRLSC, {"lam": 0.1, "gamma": 1.0}, x, y, reps)
+    assert not RLSC.supports_m_study
+    with pytest.raises(ConfigError, match=r"selection\.m_study: .*random Fourier features"):
+        sel.m_study(RLSC, {"lam": 0.1, "gamma": 1.0}, x, y, reps)

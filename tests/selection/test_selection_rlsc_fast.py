@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from deltacl.baselines.knn import KNN
+from deltacl.baselines.rf_svm import RFSVM
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.selection import feature_count_study, grid_search, kernel_rlsc_cv, rlsc_grid_search, segment_block_folds
-from deltacl.selection.rlsc_fast import feature_matrix, supports_fast_path
+from deltacl.selection.rlsc_fast import supports_fast_path
 
 
 def toy(n_classes: int = 7, n_reps: int = 2, windows: int = 20, d: int = 8, noise: float = 0.25, seed: int = 0):
@@ -41,27 +43,30 @@ def test_rf_rlsc_fast_path_equals_the_naive_loop(data, n_features, side):
     x, y, folds = data
     grid = {"lam": np.logspace(-4, 3, 5).tolist(), "gamma": np.logspace(-1.5, 1.0, 4).tolist()}
     base = {"n_features": n_features, "seed": 3, "forgetting": 1.0}
-    fast = rlsc_grid_search("rf_rlsc", base, grid, x, y, folds, side=side)
+    fast = rlsc_grid_search(RFRLSC, base, grid, x, y, folds, side=side)
     naive = grid_search(RFRLSC, base, grid, x, y, folds)
     assert_same(fast, naive)
     # the chosen setting is the learner the config would build
     model = RFRLSC(**fast.params).fit(x, y)
-    phi = feature_matrix("rf_rlsc", fast.params, x)
+    phi = RFRLSC.fast_cv_features(fast.params, x)
     assert torch.equal(model.transform(x), phi)
 
 
 def test_rlsc_fast_path_equals_the_naive_loop(data):
     x, y, folds = data
     grid = {"lam": np.logspace(-4, 3, 50).tolist()}
-    assert_same(rlsc_grid_search("rlsc", {}, grid, x, y, folds), grid_search(RLSC, {}, grid, x, y, folds))
+    assert_same(rlsc_grid_search(RLSC, {}, grid, x, y, folds), grid_search(RLSC, {}, grid, x, y, folds))
 
 
 def test_grid_over_m_and_seed_uses_the_fast_path(data):
     x, y, folds = data
     grid = {"n_features": [16, 48], "seed": [0, 1], "lam": [0.01, 1.0]}
     base = {"gamma": 0.5}
-    assert_same(rlsc_grid_search("rf_rlsc", base, grid, x, y, folds), grid_search(RFRLSC, base, grid, x, y, folds))
-    assert supports_fast_path("rf_rlsc", grid) and not supports_fast_path("rf_rlsc", {"forgetting": [1.0]}) and not supports_fast_path("knn", {"k": [1]})
+    assert_same(rlsc_grid_search(RFRLSC, base, grid, x, y, folds), grid_search(RFRLSC, base, grid, x, y, folds))
+    assert supports_fast_path(RFRLSC, grid) and not supports_fast_path(RFRLSC, {"forgetting": [1.0]}) and not supports_fast_path(RLSC, {"gamma": [1.0]})
+    assert not supports_fast_path(KNN, {"k": [1]}) and not supports_fast_path(RFSVM, {"C": [1.0]})  # no ridge: no fast path
+    with pytest.raises(ValueError, match="no fast path for KNN"):
+        rlsc_grid_search(KNN, {}, {"k": [1]}, x, y, folds)
 
 
 def test_exact_kernel_bounds_and_large_m_approaches_it():
@@ -69,7 +74,7 @@ def test_exact_kernel_bounds_and_large_m_approaches_it():
     folds = segment_block_folds(y, reps, 5, 3)
     lam, gamma = 0.1, 2.0
     kernel = kernel_rlsc_cv(x, y, folds, lam, gamma)
-    study = feature_count_study(x, y, folds, [4, 8, 6000], lam, gamma, base_params={"seed": 0})
+    study = feature_count_study(RFRLSC, x, y, folds, [4, 8, 6000], lam, gamma, base_params={"seed": 0})
     small, _, large = study.curve.rows
     assert abs(large.mean - kernel.mean) <= 0.02  # RF with many features approaches the kernel
     assert kernel.mean >= large.mean - 0.02  # the kernel bounds RF (approximately)
