@@ -8,7 +8,8 @@ real signal chain (:class:`deltacl.signal.chain.SignalChain`, zero-phase) and sp
 (:class:`deltacl.scenarios.experiences.DaySplits`); ``--data random`` is a stand-in (class
 centres plus noise, clipped to [0, 1]) that needs no generation.
 
-Methods, on the same 50 x 50 (lambda x gamma) grid at M = 500, 10 folds, gap 3:
+Methods, on the same 50 x 50 (lambda x gamma) grid at M = 500, the same folds (the config's
+fold rule, 10 folds) and the same tie rule:
 
 * fast: :meth:`deltacl.selection.ModelSelection.select` (``conf/selection/paper.yaml``), i.e.
   :func:`deltacl.selection.rlsc_fast.rlsc_grid_search`: per gamma the random features of all
@@ -40,7 +41,7 @@ import numpy as np
 import torch
 
 from deltacl.learners import RFRLSC
-from deltacl.selection import ModelSelection, grid_search, segment_block_folds
+from deltacl.selection import ModelSelection, grid_search
 from deltacl.selection.rlsc_fast import torch_threads
 from deltacl.selection.search import choose
 
@@ -97,22 +98,22 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
     gammas, lams = grid["gamma"], grid["lam"]
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"data: {what}; x {tuple(x.shape)} in [{float(x.min()):.2f}, {float(x.max()):.2f}], {len(torch.unique(y))} classes ({t_data:.1f} s to build)")
-    print(f"grid: selection={sel.name}, M={grid['n_features']}, {len(lams)} lambdas x {len(gammas)} gammas, {sel.folds} folds, gap {sel.gap}; torch threads {threads if threads else torch.get_num_threads()}; load average {load[0]:.1f}")
+    print(f"grid: selection={sel.name}, M={grid['n_features']}, {len(lams)} lambdas x {len(gammas)} gammas, {sel.folds} folds ({sel.fold_rule}), ties by {sel.tie_break}; torch threads {threads if threads else torch.get_num_threads()}; load average {load[0]:.1f}")
 
     fast = sel.select(RFRLSC, BASE, x, y, reps)
     t_fast = fast.elapsed_s
-    folds = segment_block_folds(y, reps, sel.folds, sel.gap)
+    folds = sel.make_folds(y, reps)  # the folds select() used
     picked = [gammas[i] for i in spread(len(gammas), min(naive_gammas, len(gammas)))]
     sub_grid = {**grid, "gamma": picked}
     with torch_threads(threads):
-        naive = grid_search(RFRLSC, BASE, sub_grid, x, y, folds, penalty=sel.penalty, ddof=sel.std_ddof, tol=sel.tie_tol)
+        naive = grid_search(RFRLSC, BASE, sub_grid, x, y, folds, penalty=sel.penalty, ddof=sel.std_ddof, tol=sel.tie_tol, tie_break=sel.tie_break)
     full = len(picked) == len(gammas)
     t_naive = naive.elapsed_s * len(gammas) / len(picked)
 
     by_params = {tuple(sorted(r.params.items())): r for r in fast.rows}
     compared = [by_params[tuple(sorted(r.params.items()))] for r in naive.rows]
     diff = max(float(np.abs(np.subtract(a.fold_scores, b.fold_scores)).max()) for a, b in zip(compared, naive.rows))
-    sub_choice = compared[choose(RFRLSC, compared, sel.tie_tol)].params
+    sub_choice = compared[choose(RFRLSC, compared, sel.tie_tol, sel.tie_break)].params
     same_sub = sub_choice == naive.chosen
     best = fast.best
     ties = sum(r.score >= best.score - sel.tie_tol for r in fast.rows)

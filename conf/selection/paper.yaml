@@ -18,17 +18,13 @@ fast_path: true     # RLSC / RF-RLSC: all lambdas of a fold from one eigendecomp
 threads: 1          # torch threads while searching (null = unchanged); 1 is fastest on a shared 2-core machine
 # The grids are the learner classes' own (each class's hyperparameter_grid(), SPEC §5):
 # kNN k 1..49, MLP {1, 2, 3} layers x {25, 50, 100} units, random forest 50 tree counts in
-# 1..120, RLSC 50 lambdas in [1e-4, 1e3], LDA none. An entry here replaces that class's
-# grid; only the two below differ from theirs: they pin M = 500 (fixed after the
-# accuracy-vs-M study, m_study), which the class grids leave to the learner config.
+# 1..120, RLSC 50 lambdas in [1e-4, 1e3], RF-RLSC 50 x 50 lambdas x gammas in [5e-4, 50],
+# RF-SVM 50 x 50 C in [1e-3, 1e4] x gammas, LDA none. A key here overrides (or adds to) a
+# class's grid, e.g. +selection.grids.knn.k=[1,2,3].
 grids:
   rf_rlsc:
-    n_features: [500]
-    lam: {logspace: [-4, 3, 50]}               # the class's values; 50 x 50 = 2500 points
-    gamma: {geomspace: [5.0e-4, 50.0, 50]}
+    n_features: [500]      # M fixed after the accuracy-vs-M study (m_study): 2500 points
   rf_svm:
     n_features: [500]
-    C: {logspace: [-3, 4, 50]}                 # the class's values; 50 x 50 = 2500 points
-    gamma: {geomspace: [5.0e-4, 50.0, 50]}
 m_study:                                       # RF-RLSC CV score vs M; exact Gaussian kernel as upper bound
   n_features: [10, 20, 50, 100, 200, 500, 1000]

@@ -18,7 +18,7 @@ A learner class also describes itself, so that model selection, the runner and t
 take the class and never branch on its name:
 
 * :meth:`Learner.hyperparameter_grid` — the model-selection grid of SPEC §5, the single
-  source (``selection.grids.<name>`` in a config replaces it for that learner);
+  source (``selection.grids.<name>.<key>`` in a config overrides one key of it);
 * :meth:`Learner.simplicity` — the tie-break order of grid points (smaller = simpler:
   stronger regularization, smaller model); default ``()``, the grid order decides;
 * :attr:`Learner.test_params` — constructor arguments that make a fit take milliseconds

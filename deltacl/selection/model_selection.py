@@ -75,9 +75,10 @@ class ModelSelection:
         fast_path: use :mod:`~deltacl.selection.rlsc_fast` for a class with ``fast_cv_keys``
             (RLSC, RF-RLSC) when they cover the grid.
         grids: ``{learner_cls.name: {parameter: values or generator}}`` (see
-            :mod:`~deltacl.selection.grids`), each replacing that class's own
-            ``hyperparameter_grid()``; a learner missing here is searched over its class's
-            grid; ``{}`` means no search.
+            :mod:`~deltacl.selection.grids`): values that override (or add to) keys of that
+            class's own ``hyperparameter_grid()``, the single source of the grids (see
+            :meth:`grid_for`); a one-value list pins a key. A learner missing here is searched
+            over its class's grid; a class with an empty grid is not searched.
         m_study: ``{"n_features": [...]}`` of the accuracy-vs-M study (learner classes with
             ``supports_m_study``, i.e. RF-RLSC), optionally with
             fixed ``lam`` / ``gamma`` (default: the values passed to :meth:`m_study`).
@@ -157,12 +158,20 @@ class ModelSelection:
 
     # -- pieces -----------------------------------------------------------------------
     def grid_for(self, learner_cls: type[Learner]) -> dict[str, list[Any]]:
-        """The expanded grid of a learner class: ``grids[learner_cls.name]`` from the config,
-        else the class's own ``hyperparameter_grid()``."""
+        """The expanded grid of a learner class: its own ``hyperparameter_grid()`` with the
+        config's ``grids[learner_cls.name]`` overriding (or adding) keys; the config's keys
+        come first, in their order, then the class's other keys.
+
+        Example:
+            >>> from deltacl.learners import RFRLSC
+            >>> grid = ModelSelection(grids={"rf_rlsc": {"n_features": [500], "gamma": [0.5]}}).grid_for(RFRLSC)
+            >>> {k: len(v) for k, v in grid.items()}
+            {'n_features': 1, 'gamma': 1, 'lam': 50}
+        """
         cls = _learner_class(learner_cls)
-        if cls.name in self.grids:
-            return self.grids[cls.name]
-        return expand_grid(cls.hyperparameter_grid(), f"{cls.__name__}.hyperparameter_grid()")
+        own = expand_grid(cls.hyperparameter_grid(), f"{cls.__name__}.hyperparameter_grid()")
+        override = self.grids.get(cls.name, {})
+        return {**override, **{k: v for k, v in own.items() if k not in override}}
 
     def make_folds(self, y: torch.Tensor, repetitions: torch.Tensor) -> list[Fold]:
         """The configured folds of a calibration split (see :mod:`~deltacl.selection.folds`)."""

@@ -10,6 +10,7 @@ from hydra.utils import instantiate
 from deltacl.app import config_dir
 from deltacl.baselines.knn import KNN
 from deltacl.baselines.lda import LDA
+from deltacl.baselines.mlp import MLP
 from deltacl.errors import ConfigError
 from deltacl.learners import RFRLSC, RLSC, registry
 from deltacl.selection import ModelSelection, grid_size
@@ -17,9 +18,9 @@ from deltacl.selection import ModelSelection, grid_size
 from test_selection_rlsc_fast import toy
 
 
-def selection(name: str) -> ModelSelection:
+def selection(name: str, *overrides: str) -> ModelSelection:
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[f"selection={name}"])
+        cfg = compose(config_name="config", overrides=[f"selection={name}", *overrides])
     assert cfg.selection.name == name
     sel = instantiate(cfg.selection)
     assert isinstance(sel, ModelSelection) and sel.name == name
@@ -54,7 +55,16 @@ def test_paper_searches_exactly_the_grids_it_searched_before_they_moved_to_the_c
         before = expand_grid(PAPER_YAML_BEFORE[name], name)
         assert sel.grid_for(cls) == before, name  # same keys, same order, same values
     # the YAML keeps only what differs from a class's own grid (M pinned to 500)
-    assert set(sel.grids) == {"rf_rlsc", "rf_svm"}
+    assert sel.grids == {"rf_rlsc": {"n_features": [500]}, "rf_svm": {"n_features": [500]}}
+
+
+def test_a_config_key_overrides_one_key_of_the_class_grid():
+    sel = selection("paper", "+selection.grids.rf_rlsc.lam=[0.1,1.0]", "+selection.grids.mlp.units=[25]")
+    assert sel.grid_for(RFRLSC) == {"n_features": [500], "lam": [0.1, 1.0], "gamma": RFRLSC.hyperparameter_grid()["gamma"]}
+    assert sel.grids["mlp"] == {"units": [25]}
+    assert sel.grid_for(MLP) == {"units": [25], "hidden_layers": [1, 2, 3]}  # the class's other key stays
+    fast = selection("fast", "~selection.grids.rlsc.lam", "+selection.grids.rlsc.lam=[0.5]")  # a key fast lists: delete, then add
+    assert fast.grid_for(RLSC) == {"lam": [0.5]}
 
 
 def test_paper_grids_are_exactly_spec_section_5():
