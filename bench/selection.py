@@ -8,7 +8,8 @@ real signal chain (:class:`deltacl.signal.chain.SignalChain`, zero-phase) and sp
 (:class:`deltacl.scenarios.experiences.DaySplits`); ``--data random`` is a stand-in (class
 centres plus noise, clipped to [0, 1]) that needs no generation.
 
-Methods, on the same 50 x 50 (lambda x gamma) grid at M = 500, 10 folds, gap 3:
+Methods, on the same 50 x 50 (lambda x gamma) grid at M = 500, the same folds (the config's
+fold rule, 10 folds) and the same tie rule:
 
 * fast: :meth:`deltacl.selection.ModelSelection.select` (``conf/selection/paper.yaml``), i.e.
   :func:`deltacl.selection.rlsc_fast.rlsc_grid_search`: per gamma the random features of all
@@ -40,7 +41,7 @@ import numpy as np
 import torch
 
 from deltacl.learners import RFRLSC
-from deltacl.selection import ModelSelection, grid_search, segment_block_folds
+from deltacl.selection import ModelSelection, grid_search
 from deltacl.selection.rlsc_fast import torch_threads
 from deltacl.selection.search import choose
 
@@ -93,26 +94,26 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
     x, y, reps, what = calibration_split(data)
     t_data = time.perf_counter() - t0
     sel = paper_selection(threads)
-    grid = sel.grids["rf_rlsc"]
+    grid = sel.grid_for(RFRLSC)
     gammas, lams = grid["gamma"], grid["lam"]
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"data: {what}; x {tuple(x.shape)} in [{float(x.min()):.2f}, {float(x.max()):.2f}], {len(torch.unique(y))} classes ({t_data:.1f} s to build)")
-    print(f"grid: selection={sel.name}, M={grid['n_features']}, {len(lams)} lambdas x {len(gammas)} gammas, {sel.folds} folds, gap {sel.gap}; torch threads {threads if threads else torch.get_num_threads()}; load average {load[0]:.1f}")
+    print(f"grid: selection={sel.name}, M={grid['n_features']}, {len(lams)} lambdas x {len(gammas)} gammas, {sel.folds} folds ({sel.fold_rule}), ties by {sel.tie_break}; torch threads {threads if threads else torch.get_num_threads()}; load average {load[0]:.1f}")
 
-    fast = sel.select("rf_rlsc", BASE, x, y, reps)
+    fast = sel.select(RFRLSC, BASE, x, y, reps)
     t_fast = fast.elapsed_s
-    folds = segment_block_folds(y, reps, sel.folds, sel.gap)
+    folds = sel.make_folds(y, reps)  # the folds select() used
     picked = [gammas[i] for i in spread(len(gammas), min(naive_gammas, len(gammas)))]
     sub_grid = {**grid, "gamma": picked}
     with torch_threads(threads):
-        naive = grid_search(RFRLSC, BASE, sub_grid, x, y, folds, penalty=sel.penalty, ddof=sel.std_ddof, tol=sel.tie_tol)
+        naive = grid_search(RFRLSC, BASE, sub_grid, x, y, folds, penalty=sel.penalty, ddof=sel.std_ddof, tol=sel.tie_tol, tie_break=sel.tie_break)
     full = len(picked) == len(gammas)
     t_naive = naive.elapsed_s * len(gammas) / len(picked)
 
     by_params = {tuple(sorted(r.params.items())): r for r in fast.rows}
     compared = [by_params[tuple(sorted(r.params.items()))] for r in naive.rows]
     diff = max(float(np.abs(np.subtract(a.fold_scores, b.fold_scores)).max()) for a, b in zip(compared, naive.rows))
-    sub_choice = compared[choose("rf_rlsc", compared, sel.tie_tol)].params
+    sub_choice = compared[choose(RFRLSC, compared, sel.tie_tol, sel.tie_break)].params
     same_sub = sub_choice == naive.chosen
     best = fast.best
     ties = sum(r.score >= best.score - sel.tie_tol for r in fast.rows)
@@ -133,9 +134,9 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
         "same choice": same_sub,
     }
     if not quick:
-        study = sel.m_study(BASE, x, y, reps, lam=fast.chosen["lam"], gamma=fast.chosen["gamma"])
+        study = sel.m_study(RFRLSC, BASE, x, y, reps, lam=fast.chosen["lam"], gamma=fast.chosen["gamma"])
         print(f"\naccuracy vs M at the chosen (lambda, gamma) ({study.curve.elapsed_s:.1f} s for the RF rows):")
-        print("  " + "  ".join(f"M={r['n_features']}: {r['mean']:.4f}" if r["model"] == "rf_rlsc" else f"exact kernel: {r['mean']:.4f}" for r in study.to_rows()))
+        print("  " + "  ".join(f"M={r['n_features']}: {r['mean']:.4f}" if r["model"] == RFRLSC.name else f"exact kernel: {r['mean']:.4f}" for r in study.to_rows()))
     print("\ntargets: " + ", ".join(f"{k}: {'PASS' if v else 'FAIL'}" for k, v in checks.items()))
     return all(checks.values())
 

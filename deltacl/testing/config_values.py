@@ -107,17 +107,16 @@ def construct_refused(learner: str, arg: str, value: float) -> tuple[str, str]:
     return SILENT, "accepted"
 
 
-def estimate_refused(learner: str, n_features: int) -> Callable[[Path], tuple[str, str]]:
+def estimate_refused(learner_cls: type, n_features: int) -> Callable[[Path], tuple[str, str]]:
     """The memory check alone (DELTA sizes), for a learner whose real run would allocate the
     memory it lacks before failing (not run on a shared machine)."""
 
     def case(workdir: Path) -> tuple[str, str]:
         from deltacl.errors import ConfigError
-        from deltacl.learners import registry
         from deltacl.learners.memory import check_memory
 
         try:
-            check_memory(registry()[learner](n_features=n_features), 64, 3108)
+            check_memory(learner_cls(n_features=n_features), 64, 3108)
         except ConfigError as exc:
             ok = exc.key == "learner.n_features" and "GiB" in str(exc)
             return (CLEAN, str(exc)) if ok else (SILENT, f"names {exc.key}: {exc}")

@@ -71,7 +71,7 @@ def controller_checkpoint(path: Path, seed: int = 0, n_features: int = CTRL_M) -
     learner = RFRLSC(lam=0.01, gamma=0.5, n_features=n_features, seed=seed).fit(stats.apply(feats.features), feats.labels)
     payload = {
         "fs": CTRL_FS, "powerline": MAINS, "n_channels": CTRL_CH, "class_names": list(CTRL_CLASSES), "subject": "S1",
-        "learner": "rf_rlsc", "state": learner.state_dict(), "norm_min": stats.minimum.clone(), "norm_max": stats.maximum.clone(),
+        "learner": RFRLSC.name, "state": learner.state_dict(), "norm_min": stats.minimum.clone(), "norm_max": stats.maximum.clone(),
         "norm_source": "calibration", "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in signal_chain.describe().items()},
     }
     path.parent.mkdir(parents=True, exist_ok=True)

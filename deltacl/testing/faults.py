@@ -80,7 +80,7 @@ def run_fault(f: Fault, workdir: Path, study: bool | None = None) -> Outcome:
             dataset = built.make_dataset()
             if study or (study is None and f.level == "study"):
                 scenario = DaysScenario(**{"settings": ("incremental",), **built.scenario})
-                config = StudyConfig(learner_name="rlsc", progress=False, checkpoints=False)
+                config = StudyConfig(learner_cls=RLSC, progress=False, checkpoints=False)
                 run_study(dataset, chain(**built.chain), lambda: RLSC(lam=0.1), scenario, run_dir, config)
             else:
                 for subject in dataset.subjects():

@@ -65,7 +65,7 @@ def sweep(run_dir: str, cache: str, child: bool = False) -> None:
         warnings.simplefilter("ignore")
     with one_thread():
         dataset = SyntheticDelta(cache, **SWEEP)
-        run_study(dataset, SignalChain(band_high=450.0), lambda: RFRLSC(n_features=300), DaysScenario(orders="all"), run_dir, StudyConfig(learner_name="rf_rlsc", progress=False))
+        run_study(dataset, SignalChain(band_high=450.0), lambda: RFRLSC(n_features=300), DaysScenario(orders="all"), run_dir, StudyConfig(learner_cls=RFRLSC, progress=False))
 
 
 def _context():

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
+from deltacl.learners import RFRLSC
 from deltacl.testing.app_runs import CLEAN, Case, Outcome, run_case
 from deltacl.testing.config_values import (
     CLI_HYPERPARAMETERS,
@@ -66,7 +67,7 @@ def cases() -> list[Case]:
     out += [Case("Non-finite hyperparameters", name, refused_up_front(o, m)) for name, (o, m) in CLI_HYPERPARAMETERS.items()]
     out += [Case("Export settings", name, refused_up_front(o, m)) for name, (o, m) in EXPORT_CASES.items()]
     out += [Case("Learner memory", name, refused_up_front(o, m)) for name, (o, m) in MEMORY_CASES.items()]
-    out.append(Case("Learner memory", "rf_rlsc M = 10^7 (estimate only)", estimate_refused("rf_rlsc", 10_000_000)))
+    out.append(Case("Learner memory", "rf_rlsc M = 10^7 (estimate only)", estimate_refused(RFRLSC, 10_000_000)))
     out += [Case("Disk full / unwritable", f"ENOSPC writing the {kind}", disk_full(kind)) for kind in WRITES]
     out += [
         Case("Disk full / unwritable", "hydra.run.dir is a file", run_dir_is_a_file),
