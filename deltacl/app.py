@@ -204,9 +204,10 @@ def export_controllers(run_dir: Path, export_cfg: DictConfig) -> list[Path]:
     import torch
 
     from deltacl.export.build import controller_from_checkpoint, save_controller
+    from deltacl.scenarios.checkpoint import checkpoints_of
 
     written = []
-    for ckpt in sorted((run_dir / "checkpoints").glob(f"*__{export_cfg.setting}.pt")):
+    for ckpt in checkpoints_of(run_dir, export_cfg.setting):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=r".*torch\.jit.*deprecated")
             controller = controller_from_checkpoint(

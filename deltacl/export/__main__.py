@@ -9,7 +9,8 @@ import warnings
 import torch
 
 from deltacl.errors import DeltaclError
-from deltacl.export.build import controller_from_checkpoint, find_checkpoint, manifest_path
+from deltacl.export.build import controller_from_checkpoint, manifest_path
+from deltacl.scenarios.checkpoint import find_checkpoint
 from deltacl.export.formats import FORMATS, SUFFIX, save_exported
 from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE
 from deltacl.export.settings import EXPORT_DTYPES, EXPORT_SETTINGS, check_n_vote

@@ -12,9 +12,10 @@ the manifest *before* ``torch.jit.load``, and loads exactly the bytes it hashed.
 detects a corrupted, truncated, swapped or edited controller; it is not a signature: whoever
 can replace both files can replace both, so a controller must come from a trusted source.
 
-Checkpoints are read with ``torch.load(weights_only=True)`` and checked field by field; a
-file that is not a deltacl checkpoint ends in one :class:`~deltacl.errors.DataFormatError`
-naming the file.
+Checkpoints are found, read and checked by :mod:`deltacl.scenarios.checkpoint`. Export warns
+when the checkpoint's model was trained on statistics the device does not use: zero-phase
+features (the controller filters causally) or a ``norm_source`` other than ``calibration``
+(the device calibrates the min-max statistics from the day's calibration recording).
 """
 
 from __future__ import annotations
@@ -22,128 +23,29 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
 import os
 import warnings
 from pathlib import Path
-from typing import Any
 
 import torch
 
 import deltacl
 from deltacl.errors import ConfigError, DataFormatError
 from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE, Controller
+from deltacl.export.settings import check_controller_settings
+from deltacl.scenarios.checkpoint import exact_learner_class, find_checkpoint, fit_intercept_of, has_random_features, read_checkpoint  # noqa: F401 (find_checkpoint: imported from here by callers)
 from deltacl.signal.chain import SignalChain
-from deltacl.export.settings import EXPORT_DTYPES, check_controller_settings
-from deltacl.tensorfile import load_tensors
 
 METADATA = "metadata.json"
 MANIFEST_SUFFIX = ".manifest.json"
 MANIFEST_FORMAT = "deltacl-controller-manifest/1"
-CHECKPOINT_KEYS = ("state", "chain", "fs", "powerline", "n_channels", "class_names", "norm_min", "norm_max")
-CHAIN_KEYS = ("filter_mode", "notch_quality", "band", "band_order", "window_ms", "hop_ms")
-WRITTEN_BY_A_RUN = "a deltacl checkpoint written by a run (python -m deltacl ...)"
-
-
-def find_checkpoint(source: str | Path, setting: str = "incremental", subject: str | None = None) -> Path:
-    """``source`` is a checkpoint file or a run folder holding ``checkpoints/*.pt``."""
-    source = Path(source)
-    if source.is_file():
-        return source
-    folder = source / "checkpoints"
-    if not folder.is_dir():
-        raise DataFormatError(source, "checkpoints", "a checkpoint file or a run folder with checkpoints/*.pt", "neither")
-    candidates = sorted(p for p in folder.glob(f"*__{setting}.pt") if p.is_file() and (subject is None or p.name.startswith(f"{subject}__")))
-    if not candidates:
-        raise DataFormatError(folder, "checkpoints", f"a checkpoint of setting {setting!r}" + (f" for subject {subject}" if subject else ""), sorted(p.name for p in folder.glob("*.pt")))
-    if len(candidates) > 1:
-        raise DataFormatError(folder, "checkpoints", "exactly one match: pass a checkpoint file or --subject", [p.name for p in candidates])
-    return candidates[0]
+#: Where the device's min-max statistics come from (:meth:`Controller.calibrate`).
+DEVICE_NORM_SOURCE = "calibration"
 
 
 def config_hash(run_dir: Path) -> str:
     config = run_dir / "config.yaml"
     return hashlib.sha256(config.read_bytes()).hexdigest()[:16] if config.is_file() else ""
-
-
-# -- reading an untrusted checkpoint -----------------------------------------------------------
-def _tensor(path: Path, field: str, value: Any, shape: tuple[int | None, ...], floating: bool = True) -> torch.Tensor:
-    """``value`` must be a finite tensor of ``shape`` (None = any size) and kind; returns it."""
-    kind = "floating-point" if floating else "integer"
-    expected = f"a finite {kind} tensor of shape ({', '.join('n' if s is None else str(s) for s in shape)})"
-    if not isinstance(value, torch.Tensor):
-        raise DataFormatError(path, field, expected, type(value).__name__)
-    ok_kind = value.is_floating_point() if floating else (not value.is_floating_point() and not value.is_complex() and value.dtype != torch.bool)
-    if not ok_kind or value.dim() != len(shape) or any(s is not None and s != n for s, n in zip(shape, value.shape)):
-        raise DataFormatError(path, field, expected, f"{str(value.dtype).replace('torch.', '')} {tuple(value.shape)}")
-    if floating and not bool(torch.isfinite(value).all()):
-        raise DataFormatError(path, field, expected, "non-finite values")
-    return value
-
-
-def _number(path: Path, field: str, value: Any, expected: str, ok) -> float:
-    if isinstance(value, torch.Tensor) and value.numel() == 1 and not value.is_complex():
-        value = value.item()
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not ok(value):
-        raise DataFormatError(path, field, expected, value if isinstance(value, (int, float, str)) else type(value).__name__)
-    return value
-
-
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """A stream checkpoint, every field the controller uses checked (shapes, dtypes, finite)."""
-    path = Path(path)
-    ckpt = load_tensors(path, WRITTEN_BY_A_RUN)
-    if not isinstance(ckpt, dict):
-        raise DataFormatError(path, "file", WRITTEN_BY_A_RUN, type(ckpt).__name__)
-    for key in CHECKPOINT_KEYS:
-        if key not in ckpt:
-            raise DataFormatError(path, key, WRITTEN_BY_A_RUN, "missing")
-    state, chain = ckpt["state"], ckpt["chain"]
-    if not isinstance(state, dict):
-        raise DataFormatError(path, "state", "the learner's state dict", type(state).__name__)
-    if "factor" not in state:
-        raise ConfigError("learner", "an RLSC-family learner (rlsc, rf_rlsc) for the on-device exact update", ckpt.get("learner"))
-    if not isinstance(chain, dict) or any(k not in chain for k in CHAIN_KEYS):
-        raise DataFormatError(path, "chain", f"the signal chain's settings {list(CHAIN_KEYS)}", chain if not isinstance(chain, dict) else sorted(chain))
-    names = ckpt["class_names"]
-    if not isinstance(names, (list, tuple)) or not names or not all(isinstance(n, str) for n in names):
-        raise DataFormatError(path, "class_names", "a non-empty list of class names", names)
-    n_channels = int(_number(path, "n_channels", ckpt["n_channels"], "a positive channel count", lambda v: v >= 1 and float(v).is_integer()))
-    _number(path, "fs", ckpt["fs"], "a positive sampling rate in Hz", lambda v: v > 0)
-    if ckpt["powerline"] is not None:  # None: the recordings declared none (then the chain has no notch)
-        _number(path, "powerline", ckpt["powerline"], "a positive mains frequency in Hz, or None", lambda v: v > 0)
-    for key in ("norm_min", "norm_max"):
-        _tensor(path, key, ckpt[key], (n_channels,))
-    _check_model_state(path, state, n_channels, len(names))
-    return ckpt
-
-
-def _check_model_state(path: Path, state: dict, n_channels: int, n_labels: int) -> None:
-    """The learner's tensors fit each other, the channels and the class names."""
-    rff = "omega" in state or "phase" in state
-    if rff:
-        omega = _tensor(path, "state.omega", state.get("omega"), (n_channels, None))
-        _tensor(path, "state.phase", state.get("phase"), (omega.shape[1],))
-    n_inputs = state["omega"].shape[1] if rff else n_channels
-    m = n_inputs + int(fit_intercept_of(path, state))
-    factor = _tensor(path, "state.factor", state["factor"], (m, m))
-    if not bool((torch.diagonal(factor) != 0).all()):
-        raise DataFormatError(path, "state.factor", "an upper Cholesky factor (non-zero diagonal)", "a singular matrix")
-    classes = _tensor(path, "state.classes", state.get("classes"), (None,), floating=False)
-    _tensor(path, "state.targets", state.get("targets"), (m, classes.numel()))
-    if classes.numel() == 0 or int(classes.min()) < 0 or int(classes.max()) >= n_labels or classes.unique().numel() != classes.numel():
-        raise DataFormatError(path, "state.classes", f"distinct labels in [0, {n_labels - 1}] (one per class name)", classes.tolist())
-    _number(path, "state.forgetting", state.get("forgetting"), "a forgetting factor in (0, 1]", lambda v: 0 < v <= 1)
-
-
-def fit_intercept_of(path: Path, state: dict) -> bool:
-    """``state["fit_intercept"]`` (0-d bool or 0/1); absent = False (no constant feature)."""
-    value = state.get("fit_intercept", False)
-    if isinstance(value, torch.Tensor) and value.numel() == 1:
-        value = value.item()
-    if value not in (0, 1, True, False) or isinstance(value, float) and not value.is_integer():
-        raise DataFormatError(path, "state.fit_intercept", "a 0-d bool or 0/1 tensor", value)
-    return bool(value)
 
 
 def safe_label(safe_gesture: int | str, class_names: list[str]) -> int:
@@ -179,19 +81,19 @@ def controller_from_checkpoint(
             "train with preprocessing=causal for decisions that match the offline pipeline",
             stacklevel=2,
         )
-    try:
-        chain = SignalChain(
-            mode="causal",
-            notch_quality=chain_cfg["notch_quality"],
-            band_low=chain_cfg["band"][0],
-            band_high=chain_cfg["band"][1],
-            band_order=chain_cfg["band_order"],
-            window_ms=chain_cfg["window_ms"],
-            hop_ms=chain_cfg["hop_ms"],
-            round_to_samples=chain_cfg.get("round_to_samples", False),  # absent: a checkpoint of deltacl 0.1, which never rounded
+    norm_source = ckpt.get("norm_source", "not recorded")
+    if norm_source != DEVICE_NORM_SOURCE:
+        warnings.warn(
+            f"{path}: the model was trained with min-max statistics from {norm_source!r} (norm_source), but the device "
+            f"calibrates them from the day's calibration recording (Controller.calibrate, norm_source={DEVICE_NORM_SOURCE!r}); "
+            f"train with preprocessing.normalization={DEVICE_NORM_SOURCE} for decisions that match the offline pipeline",
+            stacklevel=2,
         )
+    try:
+        chain = SignalChain.from_description({**chain_cfg, "filter_mode": "causal"})
     except (TypeError, IndexError, KeyError) as exc:
         raise DataFormatError(path, "chain", "the signal chain's settings as a run writes them", f"{chain_cfg} ({exc})") from None
+    random_features = has_random_features(exact_learner_class(ckpt))
     fs = float(ckpt["fs"])
     window, hop = chain.window_samples(fs)
     class_names = list(ckpt["class_names"])
@@ -205,8 +107,8 @@ def controller_from_checkpoint(
             hop=hop,
             norm_min=ckpt["norm_min"],
             norm_max=ckpt["norm_max"],
-            omega=state.get("omega"),
-            phase=state.get("phase"),
+            omega=state["omega"] if random_features else None,
+            phase=state["phase"] if random_features else None,
             factor=state["factor"],
             targets=state["targets"],
             classes=state["classes"],

@@ -11,6 +11,17 @@ It also runs the daily calibration on the device: :meth:`Controller.calibrate` s
 normalization from the day's calibration recording, :meth:`Controller.update` folds the
 calibration windows into the float64 Cholesky factor exactly as
 :meth:`deltacl.learners.RLSC.update` does (``A <- beta A + Phi^T Phi``, ``W = A^{-1} b``).
+
+The controller is composed of the offline pipeline's own pieces, so each piece of maths has
+one implementation: :class:`~deltacl.signal.sos.SOSFilter` (the tick in its dtype, the
+calibration windows in float64), :class:`~deltacl.signal.windows.RMSWindows` (offline frames
+for :meth:`Controller.features`, its block form for the tick),
+:func:`~deltacl.signal.normalize.min_max_fit` / :func:`~deltacl.signal.normalize.min_max_apply`
+on the controller's statistics, :class:`~deltacl.learners.random_features.RandomFourierFeatures`
+and :class:`~deltacl.learners.rlsc.BiasFeature` (the model's feature map), and the update
+kernel :func:`~deltacl.learners.cholesky.refactor` / :func:`~deltacl.learners.cholesky.update_targets`
+/ :func:`~deltacl.learners.cholesky.solve` that ``RLSC.update`` uses. What is the
+controller's own: the fault policy, the majority vote and the state a stream carries.
 With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
 the last column after the feature map (after min-max for linear RLSC, after the random
 Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
@@ -60,21 +71,23 @@ to it (``python -m deltacl.export --fault-limit``).
 
 from __future__ import annotations
 
-import math
 from typing import List, Tuple
 
 import torch
 from torch import nn
 
-from deltacl.signal.normalize import inverse_span
+from deltacl.export.checks import TICK_DTYPES, check_block, check_labels, check_segment, check_settings, check_windows  # noqa: F401 (TICK_DTYPES: public here)
+from deltacl.learners.cholesky import refactor, solve, update_targets
+from deltacl.learners.random_features import RandomFourierFeatures
+from deltacl.learners.rlsc import BiasFeature
+from deltacl.signal.normalize import inverse_span, min_max_apply, min_max_fit
 from deltacl.signal.sos import SOSFilter
+from deltacl.signal.windows import RMSWindows
 
 #: |sample| above this (in the recording's unit) is a fault; see the module docstring.
 DEFAULT_FAULT_LIMIT = 1e5
 #: The gesture the hand falls back to while the window holds a fault: label 0 (rest).
 DEFAULT_SAFE_GESTURE = 0
-#: Dtypes of the tick: float16 overflows the squared filter output (NaN scores).
-TICK_DTYPES = (torch.float32, torch.float64)
 
 
 class Controller(nn.Module):
@@ -123,7 +136,7 @@ class Controller(nn.Module):
         super().__init__()
         n_labels = len(class_names)
         n_inputs = omega.shape[1] if omega is not None else int(n_channels)
-        _check_settings(window, hop, n_vote, dtype, fault_limit, safe_gesture, n_labels)
+        check_settings(window, hop, n_vote, dtype, fault_limit, safe_gesture, n_labels)
         if factor.shape != (n_inputs + int(fit_intercept),) * 2 or targets.shape != (factor.shape[0], classes.numel()):
             raise ValueError(
                 f"Controller: factor {tuple(factor.shape)} and targets {tuple(targets.shape)} do not fit {n_inputs} model features"
@@ -144,11 +157,18 @@ class Controller(nn.Module):
         self.forgetting = float(forgetting)
         self.use_rff = omega is not None
         self.fit_intercept = bool(fit_intercept)
-        self.rff_scale = math.sqrt(2.0 / n_inputs) if self.use_rff else 1.0
         self.fault_limit = float(fault_limit)
         self.safe_gesture = int(safe_gesture)
         self.filter = SOSFilter(sos.numpy(), block=self.hop).to(dtype)  # the tick
         self.filter64 = SOSFilter(sos.numpy(), block=self.hop)  # calibration windows, as offline
+        self.rms = RMSWindows(self.window, self.hop)
+        # the model's feature map: the tick's copy in its dtype, the float64 master for the update
+        self.rff: nn.Module = nn.Identity()
+        self.rff64: nn.Module = nn.Identity()
+        if omega is not None and phase is not None:
+            self.rff = RandomFourierFeatures.from_buffers(omega.to(dtype), phase.to(dtype))
+            self.rff64 = RandomFourierFeatures.from_buffers(omega.double(), phase.double())
+        self.bias_feature = BiasFeature()
         self.register_buffer("filter_state", torch.zeros(self.filter.state_size, n_channels, dtype=dtype))
         self.register_buffer("block_power", torch.zeros(self.n_blocks, n_channels, dtype=dtype))
         self.register_buffer("votes", torch.full((self.n_vote,), -1, dtype=torch.int64))
@@ -166,10 +186,6 @@ class Controller(nn.Module):
         self.register_buffer("norm_scale64", inverse_span(norm_min.double(), norm_max.double()))
         self.register_buffer("norm_min", self.norm_min64.to(dtype))
         self.register_buffer("norm_scale", self.norm_scale64.to(dtype))
-        self.register_buffer("omega", (omega if omega is not None else torch.zeros(n_channels, 0)).to(dtype).clone())
-        self.register_buffer("phase", (phase if phase is not None else torch.zeros(0)).to(dtype).clone())
-        self.register_buffer("omega64", (omega if omega is not None else torch.zeros(n_channels, 0)).double().clone())
-        self.register_buffer("phase64", (phase if phase is not None else torch.zeros(0)).double().clone())
         # Learner columns spread over all labels; labels never trained on stay masked.
         m = factor.shape[0]
         full_targets = torch.zeros(m, n_labels, dtype=torch.float64)
@@ -179,11 +195,31 @@ class Controller(nn.Module):
         self.register_buffer("factor", torch.triu(factor.double()).clone())
         self.register_buffer("targets", full_targets)
         self.register_buffer("seen", seen)
-        self.register_buffer("weights64", torch.cholesky_solve(full_targets, self.factor, upper=True))
+        self.register_buffer("weights64", solve(self.factor, full_targets))
         # the tick's copies: weights of z (n_inputs, n_labels) and the intercept row (0 without)
         self.register_buffer("weights", torch.zeros(n_inputs, n_labels, dtype=dtype))
         self.register_buffer("bias", torch.zeros(n_labels, dtype=dtype))
         self._refresh_tick_weights()
+
+    # the random-feature draw, for Python callers (TorchScript modules expose no properties)
+    __jit_unused_properties__ = ["omega", "phase", "omega64", "phase64"]
+
+    @property
+    def omega(self) -> torch.Tensor | None:
+        """``(channels, M)`` draw of the tick's feature map in its dtype; ``None`` for linear RLSC."""
+        return self.rff.omega if self.use_rff else None
+
+    @property
+    def phase(self) -> torch.Tensor | None:
+        return self.rff.phase if self.use_rff else None
+
+    @property
+    def omega64(self) -> torch.Tensor | None:
+        return self.rff64.omega if self.use_rff else None
+
+    @property
+    def phase64(self) -> torch.Tensor | None:
+        return self.rff64.phase if self.use_rff else None
 
     # -- streaming ----------------------------------------------------------------------
     @torch.jit.export
@@ -209,13 +245,7 @@ class Controller(nn.Module):
         "no decision yet": ``(-1, -1, empty tensor)``. While the window holds a faulted
         sample both decisions are ``safe_gesture`` (module docstring: fault policy).
         """
-        if block.dim() != 2 or block.size(0) != self.hop or block.size(1) != self.n_channels:
-            raise ValueError(
-                "Controller.step: expected a block of shape (hop, channels) = (" + str(self.hop) + ", " + str(self.n_channels)
-                + "), got (" + ", ".join([str(s) for s in block.shape]) + ")"
-            )
-        if block.dtype == torch.bool or block.is_complex():
-            raise ValueError("Controller.step: expected real samples (a float or integer block), got " + _dtype_name(block))
+        check_block(block, self.hop, self.n_channels)
         x = block.to(self.norm_min.dtype)
         # NaN propagates through aminmax, so this one reduction also catches NaN and Inf
         lowest, highest = torch.aminmax(x)
@@ -227,7 +257,7 @@ class Controller(nn.Module):
             self.started = True
         y, state = self.filter.causal(x, self.filter_state)
         self.filter_state.copy_(state)
-        self.block_power[self.position] = (y * y).sum(0)
+        self.block_power[self.position] = self.rms.block_power(y)
         self.position = (self.position + 1) % self.n_blocks
         self.filled = min(self.filled + 1, self.n_blocks)
         self.faulted = self.fault_ticks_left > 0
@@ -235,8 +265,7 @@ class Controller(nn.Module):
             self.fault_ticks_left -= 1
         if self.filled < self.n_blocks:
             return -1, -1, torch.empty(0, dtype=x.dtype)
-        rms = torch.sqrt(self.block_power.sum(0) / float(self.window))
-        scores = self._scores(rms.unsqueeze(0))[0]
+        scores = self._scores(self.rms.of_blocks(self.block_power).unsqueeze(0))[0]
         if self.faulted:
             self.n_fault_ticks += 1
             self._clear_votes()
@@ -263,9 +292,14 @@ class Controller(nn.Module):
         return torch.where(last_good_row >= 0, from_block, self.held.unsqueeze(0).expand(self.hop, self.n_channels))
 
     def _scores(self, rms: torch.Tensor) -> torch.Tensor:
-        z = (rms - self.norm_min) * self.norm_scale
+        """``(n, n_labels)`` scores of raw RMS ``(n, channels)`` in the tick's dtype; untrained labels -inf.
+
+        The bias is added as a row (not a column of ones, :meth:`_model_features64`): one
+        concatenation less per tick, the same scores.
+        """
+        z = min_max_apply(rms, self.norm_min, self.norm_scale)
         if self.use_rff:
-            z = torch.cos(torch.addmm(self.phase, z, self.omega)) * self.rff_scale
+            z = self.rff(z)
         scores = z @ self.weights
         if self.fit_intercept:
             scores = scores + self.bias
@@ -299,22 +333,20 @@ class Controller(nn.Module):
         the offline causal chain's features of that run. A segment with a faulted sample
         (NaN, Inf or beyond ``fault_limit``) is refused: calibrate from clean recordings.
         """
-        self._check_segment(segment)
+        check_segment(segment, self.window, self.n_channels, self.fault_limit)
         x = segment.to(torch.float64)
         y, _ = self.filter64.causal(x, self.filter64.initial_state(x[0]))
-        frames = y.unfold(0, self.window, self.hop)
-        return frames.square().mean(dim=-1).sqrt()
+        return self.rms(y)
 
     @torch.jit.export
     def calibrate(self, features: torch.Tensor) -> None:
         """Set the min-max statistics from the day's calibration windows ``(n, channels)``."""
-        self._check_windows("Controller.calibrate", features)
-        lo = features.min(0).values.double()
-        hi = features.max(0).values.double()
-        self.norm_min64.copy_(lo)
-        self.norm_scale64.copy_(inverse_span(lo, hi))
-        self.norm_min.copy_(lo.to(self.norm_min.dtype))
-        self.norm_scale.copy_(self.norm_scale64.to(self.norm_scale.dtype))
+        check_windows("Controller.calibrate", features, self.n_channels, self.fault_limit)
+        minimum, _, scale = min_max_fit(features.double())
+        self.norm_min64.copy_(minimum)
+        self.norm_scale64.copy_(scale)
+        self.norm_min.copy_(minimum.to(self.norm_min.dtype))
+        self.norm_scale.copy_(scale.to(self.norm_scale.dtype))
 
     @torch.jit.export
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
@@ -323,22 +355,20 @@ class Controller(nn.Module):
         Everything is checked and computed before the model changes: a refused update
         leaves factor, targets and weights bit-identical.
         """
-        self._check_windows("Controller.update", features)
-        self._check_labels(labels, features.size(0))
+        check_windows("Controller.update", features, self.n_channels, self.fault_limit)
+        check_labels(labels, features.size(0), self.n_labels)
         labels = labels.to(torch.int64)
         z = self._model_features64(features.double())
-        gram = self.factor.t() @ self.factor
-        gram = gram * self.forgetting + z.t() @ z
-        factor, info = torch.linalg.cholesky_ex(gram, upper=True)
-        if int(info) != 0 or not bool(torch.isfinite(factor).all()):
+        _, factor, ok = refactor(self.factor.t() @ self.factor, z, self.forgetting)
+        if not bool(ok):
             raise RuntimeError(
                 "Controller.update: the updated Gram matrix is not positive-definite (the windows are finite but too large "
                 "for the model's normalization?); nothing was changed"
             )
         onehot = torch.zeros(labels.size(0), self.n_labels, dtype=torch.float64)
         onehot[torch.arange(labels.size(0)), labels] = 1.0
-        targets = self.targets * self.forgetting + z.t() @ onehot
-        weights = torch.cholesky_solve(targets, factor, upper=True)
+        targets = update_targets(self.targets, z, onehot, self.forgetting)
+        weights = solve(factor, targets)
         if not bool(torch.isfinite(weights).all()):
             raise RuntimeError("Controller.update: the update would give non-finite weights; nothing was changed")
         self.factor.copy_(factor)
@@ -354,11 +384,11 @@ class Controller(nn.Module):
 
     def _model_features64(self, features: torch.Tensor) -> torch.Tensor:
         """float64 ``(k, channels)`` RMS windows -> the model's ``(k, m)`` features (with the 1 column)."""
-        z = (features - self.norm_min64) * self.norm_scale64
+        z = min_max_apply(features, self.norm_min64, self.norm_scale64)
         if self.use_rff:
-            z = torch.cos(torch.addmm(self.phase64, z, self.omega64)) * self.rff_scale
+            z = self.rff64(z)
         if self.fit_intercept:
-            z = torch.cat([z, torch.ones(z.size(0), 1, dtype=z.dtype)], dim=1)
+            z = self.bias_feature(z)
         return z
 
     def _refresh_tick_weights(self) -> None:
@@ -366,104 +396,3 @@ class Controller(nn.Module):
         self.weights.copy_(self.weights64[:n_inputs].to(self.weights.dtype))
         if self.fit_intercept:
             self.bias.copy_(self.weights64[n_inputs].to(self.bias.dtype))
-
-    # -- input checks (TorchScript: explicit messages) --------------------------------------
-    def _check_segment(self, segment: torch.Tensor) -> None:
-        if segment.dim() != 2 or segment.size(1) != self.n_channels or segment.size(0) < self.window:
-            raise ValueError(
-                "Controller.features: expected a raw segment of shape (n >= window = " + str(self.window) + ", channels = "
-                + str(self.n_channels) + "), got (" + ", ".join([str(s) for s in segment.shape]) + ")"
-            )
-        if segment.dtype == torch.bool or segment.is_complex():
-            raise ValueError("Controller.features: expected real samples (float or integer), got " + _dtype_name(segment))
-        bad = ~(segment.double().abs() <= self.fault_limit)
-        n_bad = int(bad.sum())
-        if n_bad > 0:
-            first = int(bad.any(1).to(torch.int64).argmax())
-            raise ValueError(
-                "Controller.features: the segment holds " + str(n_bad) + " faulted samples (NaN, Inf or |x| > fault_limit = "
-                + str(self.fault_limit) + "), the first at sample " + str(first) + "; calibrate from a clean recording"
-            )
-
-    def _check_windows(self, where: str, features: torch.Tensor) -> None:
-        if features.dim() != 2 or features.size(1) != self.n_channels or features.size(0) == 0:
-            raise ValueError(
-                where + ": expected non-empty (n, channels) RMS windows with channels = " + str(self.n_channels) + ", got ("
-                + ", ".join([str(s) for s in features.shape]) + ")"
-            )
-        if not features.is_floating_point():
-            raise ValueError(where + ": expected floating-point RMS windows, got " + _dtype_name(features))
-        bad = ~torch.isfinite(features)
-        n_bad = int(bad.sum())
-        if n_bad > 0:
-            first = int(bad.any(1).to(torch.int64).argmax())
-            raise ValueError(
-                where + ": " + str(n_bad) + " RMS values are NaN or infinite, the first in window " + str(first)
-                + "; nothing was changed"
-            )
-        if bool(features.min() < 0) or bool(features.max() > self.fault_limit):
-            raise ValueError(
-                where + ": expected raw RMS windows in [0, fault_limit = " + str(self.fault_limit) + "] (features() of a clean "
-                "recording), got values in [" + str(float(features.min())) + ", " + str(float(features.max())) + "]; nothing was changed"
-            )
-
-    def _check_labels(self, labels: torch.Tensor, n_windows: int) -> None:
-        if labels.is_floating_point() or labels.is_complex() or labels.dtype == torch.bool or labels.dtype == torch.uint8:
-            raise ValueError(
-                "Controller.update: expected integer labels (int64, int32, int16 or int8), got " + _dtype_name(labels)
-                + "; nothing was changed"
-            )
-        if labels.dim() != 1 or labels.size(0) != n_windows:
-            raise ValueError(
-                "Controller.update: expected one label per window, (" + str(n_windows) + ",), got ("
-                + ", ".join([str(s) for s in labels.shape]) + ")"
-            )
-        if int(labels.min()) < 0 or int(labels.max()) >= self.n_labels:
-            raise ValueError(
-                "Controller.update: labels must be in [0, " + str(self.n_labels - 1) + "], got [" + str(int(labels.min())) + ", "
-                + str(int(labels.max())) + "]; nothing was changed"
-            )
-
-
-def _check_settings(window: int, hop: int, n_vote: int, dtype: torch.dtype, fault_limit: float, safe_gesture: int, n_labels: int) -> None:
-    """Refuse a controller that could not run or would give wrong results (plain Python)."""
-    if hop < 1 or window < hop or window % hop != 0:
-        raise ValueError(f"Controller: window ({window}) must be a positive multiple of hop ({hop}) to stream RMS by blocks")
-    if n_vote < 1:
-        raise ValueError(f"Controller: n_vote must be >= 1, got {n_vote}")
-    if dtype not in TICK_DTYPES:
-        raise ValueError(f"Controller: dtype must be torch.float32 or torch.float64, got {dtype} (float16 overflows the squared filter output)")
-    if not (math.isfinite(fault_limit) and fault_limit > 0):
-        raise ValueError(f"Controller: fault_limit must be a finite positive amplitude (recording units), got {fault_limit}")
-    if not 0 <= safe_gesture < n_labels:
-        raise ValueError(f"Controller: safe_gesture must be a label in [0, {n_labels - 1}], got {safe_gesture}")
-
-
-def _dtype_name(x: torch.Tensor) -> str:
-    """The name of ``x.dtype`` (``str(dtype)`` in TorchScript is a number)."""
-    dtype = x.dtype
-    if dtype == torch.bool:
-        return "bool"
-    if dtype == torch.uint8:
-        return "uint8"
-    if dtype == torch.int8:
-        return "int8"
-    if dtype == torch.int16:
-        return "int16"
-    if dtype == torch.int32:
-        return "int32"
-    if dtype == torch.int64:
-        return "int64"
-    if dtype == torch.float16:
-        return "float16"
-    if dtype == torch.bfloat16:
-        return "bfloat16"
-    if dtype == torch.float32:
-        return "float32"
-    if dtype == torch.float64:
-        return "float64"
-    if dtype == torch.complex64:
-        return "complex64"
-    if dtype == torch.complex128:
-        return "complex128"
-    return "dtype code " + str(dtype)

@@ -32,6 +32,7 @@ import torch
 
 from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.export import build
+from deltacl.export.checks import check_block, check_labels, check_windows
 from deltacl.export.controller import Controller
 from deltacl.export.program import DAILY_CODES, PROGRAMS, export_programs
 
@@ -236,12 +237,7 @@ class ExportedController:
         self._reset_next = True
 
     def step(self, block: torch.Tensor) -> Tuple[int, int, torch.Tensor]:
-        if block.dim() != 2 or block.size(0) != self.hop or block.size(1) != self.n_channels:
-            raise ValueError(
-                f"Controller.step: expected a block of shape (hop, channels) = ({self.hop}, {self.n_channels}), got ({', '.join(str(s) for s in block.shape)})"
-            )
-        if block.dtype == torch.bool or block.is_complex():
-            raise ValueError(f"Controller.step: expected real samples (a float or integer block), got {str(block.dtype).replace('torch.', '')}")
+        check_block(block, self.hop, self.n_channels)
         out = self._programs["step"](block.to(self.dtype).contiguous(), self._yes if self._reset_next else self._no)
         self._reset_next = False
         gesture, raw, scores = int(out[0]), int(out[1]), out[2]
@@ -269,12 +265,12 @@ class ExportedController:
 
     # -- the daily calibration
     def calibrate(self, features: torch.Tensor) -> None:
-        Controller._check_windows(self, "Controller.calibrate", features)  # type: ignore[arg-type]
+        check_windows("Controller.calibrate", features, self.n_channels, self.fault_limit)
         self._daily("calibrate", "Controller.calibrate", features.to(torch.float64).contiguous())
 
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
-        Controller._check_windows(self, "Controller.update", features)  # type: ignore[arg-type]
-        Controller._check_labels(self, labels, features.size(0))  # type: ignore[arg-type]
+        check_windows("Controller.update", features, self.n_channels, self.fault_limit)
+        check_labels(labels, features.size(0), self.n_labels)
         self._daily("update", "Controller.update", features.to(torch.float64).contiguous(), labels.to(torch.int64).contiguous())
 
     def _daily(self, name: str, where: str, *inputs: torch.Tensor) -> None:

@@ -2,9 +2,10 @@
 
 :class:`~deltacl.export.controller.Controller` keeps Python state (start flag, fill counter,
 vote count, fault countdown) and branches on it; ``torch.export`` needs one graph. The
-programs here wrap the *same* ``Controller`` (its filter, its ``_scores``,
-``_model_features64``, its buffers) and hold every piece of state as a registered buffer,
-updated in place, so the exported graph is a pure function of ``(state, input)``:
+programs here wrap the *same* ``Controller`` (its filter and RMS windows, its ``_scores`` and
+``_model_features64``, its buffers) and call the same kernels (``min_max_fit``, ``refactor``,
+``update_targets``, ``solve``); every piece of state is a registered buffer, updated in place,
+so the exported graph is a pure function of ``(state, input)``:
 
 * :class:`StepProgram` ``forward(block (hop, channels), reset: () bool) -> (gesture, raw,
   scores (n_labels,), n_faults, n_fault_ticks)``. ``reset`` = :meth:`Controller.reset`
@@ -44,7 +45,8 @@ import torch
 from torch import nn
 
 from deltacl.export.controller import Controller
-from deltacl.signal.normalize import inverse_span
+from deltacl.learners.cholesky import refactor, solve, update_targets
+from deltacl.signal.normalize import min_max_fit
 
 #: The step's counters, each a 0-d buffer ``s.<name>`` (Python attributes in the Controller).
 STREAM_STATE = {
@@ -122,14 +124,13 @@ class StepProgram(_Program):
         filter_state = torch.where(started, filter_state, c.filter.initial_state(x[0]))
         y, filter_state = c.filter.causal(x, filter_state)
         slot = torch.arange(n_blocks).unsqueeze(1) == position
-        block_power = torch.where(slot, (y * y).sum(0).unsqueeze(0), block_power)
+        block_power = torch.where(slot, c.rms.block_power(y).unsqueeze(0), block_power)
         position = (position + 1) % n_blocks
         filled = torch.clamp(filled + 1, max=n_blocks)
         faulted = ticks_left > 0
         ticks_left = torch.where(faulted, ticks_left - 1, ticks_left)
         decided = filled >= n_blocks
-        rms = torch.sqrt(block_power.sum(0) / float(c.window))
-        scores = c._scores(rms.unsqueeze(0))[0]
+        scores = c._scores(c.rms.of_blocks(block_power).unsqueeze(0))[0]
         raw = scores.argmax()
 
         # the majority vote (Controller._vote): ties go to the most recent of the tied labels
@@ -185,9 +186,7 @@ class CalibrateProgram(_Program):
         c = self.c
         code = _window_code(c, features)
         ok = code == 0
-        lo = features.min(0).values
-        hi = features.max(0).values
-        scale = inverse_span(lo, hi)
+        lo, _, scale = min_max_fit(features)
         c.norm_min64.copy_(torch.where(ok, lo, c.norm_min64))
         c.norm_scale64.copy_(torch.where(ok, scale, c.norm_scale64))
         c.norm_min.copy_(torch.where(ok, lo.to(c.norm_min.dtype), c.norm_min))
@@ -205,13 +204,11 @@ class UpdateProgram(_Program):
         features = torch.where(code == 0, features, torch.zeros_like(features))  # keep LAPACK away from NaN
         labels = labels.clamp(0, c.n_labels - 1)
         z = c._model_features64(features)
-        gram = c.factor.t() @ c.factor
-        gram = gram * c.forgetting + z.t() @ z
-        factor, info = torch.linalg.cholesky_ex(gram, upper=True)
-        code = torch.where((code == 0) & ((info != 0) | ~torch.isfinite(factor).all()), 4, code)
+        _, factor, factored = refactor(c.factor.t() @ c.factor, z, c.forgetting)
+        code = torch.where((code == 0) & ~factored, 4, code)
         onehot = (labels.unsqueeze(1) == torch.arange(c.n_labels)).to(torch.float64)
-        targets = c.targets * c.forgetting + z.t() @ onehot
-        weights = torch.cholesky_solve(targets, factor, upper=True)
+        targets = update_targets(c.targets, z, onehot, c.forgetting)
+        weights = solve(factor, targets)
         code = torch.where((code == 0) & ~torch.isfinite(weights).all(), 5, code)
         ok = code == 0
         n_inputs = c.weights.size(0)

@@ -23,14 +23,10 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
   read of the factor) the buffer is *folded*: ``R0 <- chol(s * (A0 + U^T U))`` with one
   ``(j, m)`` Gram product (upper triangle) and one LAPACK Cholesky, the Gram kept for the
   next fold; ``P0`` is recomputed from the new ``R0`` (``cholesky_inverse``) at the next push.
-  Measured at m = 500 on 2 cores (``python -m bench update``): ``RFRLSC.learn_one`` ~110 us
-  median (of which the RF feature map ~15-25 us), against ~170 us when ``A0^{-1} u`` is two
-  triangular solves with ``R0`` (``explicit_inverse=False``: trsv is sequential and reads
-  ``R0`` with a stride, the mat-vec splits over both cores), ~700 us for
-  :func:`rank_one_update` (~5 passes over the full ``(m, m)`` matrix) and ~520 us for
-  ``choldate.cholupdate`` + two solves. Per ``capacity`` samples there is one fold (~1 ms:
-  Cholesky ~0.8 ms plus the weight refresh) and one inverse (~1.6 ms, on the next sample),
-  which set the p99 while ``2 / capacity > 1%`` and add ~20 us to the mean at 128.
+  ``A0^{-1} u`` is one mat-vec with ``P0`` rather than two triangular solves with ``R0``
+  (trsv is sequential and reads ``R0`` with a stride; the mat-vec splits over the cores).
+  Per ``capacity`` samples there is one fold (a Cholesky plus the weight refresh) and one
+  inverse (on the next sample); ``python -m bench update`` gives the current timings.
   Numerics: nothing accumulates across folds — each fold re-factors the exactly summed Gram
   (summed as batch RLSC sums it), ``P0`` is recomputed from that factor (never updated), and
   ``K`` lives at most ``capacity`` samples, each step a Sherman-Morrison downdate whose
@@ -42,24 +38,18 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
   ``max_growth = 1e4``, a sample is redone from a fresh ``R0`` should ``delta`` ever come out
   ``< 1``, and ``s`` is folded away before it gets below ``1e-30``. :class:`DeferredFactor`
   compiles with TorchScript (:func:`script_deferred_factor`).
-* :func:`rank_one_update` — one sample applied to ``R`` itself, ``O(m^2)``, loop-free.
-  With ``p = R^{-T} x`` we have ``A' = R^T (I + p p^T) R``. The Cholesky factor of
-  ``I + p p^T`` is semiseparable, ``L = diag(d) + strictly_lower(p beta^T)``, with
-  ``1/sigma_j = 1 + sum_{i<=j} p_i^2``, ``d_j = sqrt(sigma_{j-1} / sigma_j)`` and
-  ``beta_j = sigma_{j-1} p_j / d_j`` (method C1 of Gill, Golub, Murray & Saunders, 1974,
-  where the scalar recurrence collapses to a cumulative sum). Then ``R' = L^T R``::
-
-      R'[j, :] = d_j R[j, :] + beta_j * sum_{i>j} p_i R[i, :]
-
-  and the tail sums are one cumulative sum over rows (~5 passes over ``R``; memory-bound,
-  ~0.6 ms at m = 500, hence :class:`DeferredFactor` for streaming).
+* :func:`refactor` — THE block update, shared by :meth:`DeferredFactor.add_block` (so
+  :meth:`deltacl.learners.RLSC.update`) and the exported controller's on-device update
+  (:meth:`deltacl.export.controller.Controller.update`, its ``torch.export`` program):
+  ``gram <- beta gram + X^T X`` and its Cholesky factor, with an ``ok`` flag instead of an
+  exception so that a branch-free program can keep the old state; :func:`update_targets` is
+  its twin for ``b <- beta b + X^T Y``. Both compile with TorchScript.
 * :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``. Only
   the upper triangle of the Gram is formed, block column by block column, skipping the zero
   lower part of ``R`` (:func:`gram_upper`): ``~k m^2 + 2 m^3 / 3`` flops instead of
   ``2 (k + m) m^2``; a known exact Gram (``gram=``, or :meth:`DeferredFactor.add_block`,
   which keeps it between calls) skips ``R^T R`` altogether (:func:`add_gram_upper`).
-  Measured for k = 518, m = 500 on 2 cores: 4.4 ms for ``R^T R + X^T X`` as two full
-  products + Cholesky, 3.4 ms blocked, 2.5 ms with the Gram known (the Cholesky is ~0.8 ms).
+  ``python -m bench update`` times the daily update.
 
 All are exact in exact arithmetic; the tests check them against a batch factorization.
 
@@ -69,54 +59,24 @@ Example:
     >>> a = x0.T @ x0 + torch.eye(m, dtype=torch.float64)
     >>> r = torch.linalg.cholesky(a, upper=True)
     >>> x = torch.randn(m, dtype=torch.float64)
-    >>> r1, gain = rank_one_update(r, x)
-    >>> bool(torch.allclose(r1.T @ r1, a + torch.outer(x, x)))
-    True
     >>> lazy = DeferredFactor(r, capacity=8)
-    >>> gain2 = lazy.push(x)
-    >>> bool(torch.allclose(gain2, gain)) and bool(torch.allclose(lazy.factor(), r1))
+    >>> gain = lazy.push(x)
+    >>> r1 = lazy.factor()
+    >>> bool(torch.allclose(r1.T @ r1, a + torch.outer(x, x))) and bool(torch.allclose(gain, torch.linalg.solve(a + torch.outer(x, x), x)))
     True
+    >>> gram, r2, ok = refactor(a.clone(), x[None], 0.5)  # the block kernel: 0.5 A + x x^T
+    >>> bool(ok) and bool(torch.allclose(r2.T @ r2, 0.5 * a + torch.outer(x, x)))
+    True
+    >>> bool(refactor(-a, x[None], 1.0)[2])  # not positive definite: ok is False, nothing raised
+    False
 """
 
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import torch
-
-
-def rank_one_update(
-    r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, buffers: tuple[torch.Tensor, torch.Tensor] | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Upper factor of ``beta * R^T R + x x^T``, and ``A'^{-1} x`` for the weight update.
-
-    Args:
-        r: ``(m, m)`` upper-triangular factor with positive diagonal (not modified).
-        x: ``(m,)`` new sample.
-        beta: forgetting factor in (0, 1] applied to the old information.
-        buffers: two ``(m, m)`` scratch tensors, distinct from ``r``, to avoid allocation in
-            a streaming loop; the new factor is written into ``buffers[0]``.
-    Returns:
-        ``(r_new (m, m), gain (m,))`` with ``gain = (beta R^T R + x x^T)^{-1} x``. The gain
-        needs no solve with ``r_new``: ``(I + p p^T)^{-1} p = p / (1 + |p|^2)``.
-    """
-    scale = beta**0.5
-    p = torch.linalg.solve_triangular(r, x[None, :], upper=True, left=False)[0].div_(scale)  # p^T (sR) = x^T
-    inv_sigma = torch.cumsum(p * p, 0).add_(1.0)
-    inv_sigma_prev = torch.cat([inv_sigma.new_ones(1), inv_sigma[:-1]])
-    d = torch.sqrt(inv_sigma / inv_sigma_prev)
-    coef = p / (inv_sigma_prev * d)
-    gain = torch.linalg.solve_triangular(r, (p / (scale * inv_sigma[-1]))[:, None], upper=True)[:, 0]
-    result, prefix = buffers if buffers is not None else (torch.empty_like(r), torch.empty_like(r))
-    # prefix[j] = sum_{i<=j} p_i (sR)[i, :]; its last row is the full sum (x), so the tail
-    # sum_{i>j} p_i (sR)[i, :] = -(prefix[j] - prefix[-1]) is exactly zero below the diagonal.
-    torch.mul(r, (p * scale)[:, None], out=result)
-    torch.cumsum(result, 0, out=prefix)
-    prefix.sub_(prefix[-1:].clone())
-    torch.mul(r, (d * scale)[:, None], out=result)
-    result.addcmul_(prefix, coef[:, None], value=-1.0)
-    return result, gain
 
 
 def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0, block: int = 128) -> torch.Tensor:
@@ -162,7 +122,7 @@ def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block:
     m = out.shape[0]
     for c0 in range(0, m, block):
         c1 = min(m, c0 + block)
-        out[:c1, c0:c1].addmm_(x[:, :c1].T, x[:, c0:c1], beta=beta)
+        out[:c1, c0:c1].addmm_(x[:, :c1].t(), x[:, c0:c1], beta=beta)
     return out
 
 
@@ -181,6 +141,32 @@ def rank_k_update(r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, gram: tor
     if gram is None:
         return cholesky_upper(gram_upper(r, x, beta))
     return cholesky_upper(add_gram_upper(gram.clone(), x, beta))
+
+
+def refactor(gram: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The rank-``k`` update: ``gram <- beta * gram + X^T X`` and its upper Cholesky factor.
+
+    The one implementation of the exact update, used by :meth:`DeferredFactor.add_block`
+    (hence ``RLSC.update``) and by the exported controller (TorchScript and ``torch.export``).
+    Only the upper triangle of ``gram`` is read and updated (:func:`add_gram_upper`).
+
+    Args:
+        gram: ``(m, m)`` Gram of the old information, updated in place (pass new storage).
+        x: ``(k, m)`` new samples (the model's features).
+        beta: forgetting factor of the old information.
+    Returns:
+        ``(gram (m, m), factor (m, m) upper, ok)``: ``ok`` a 0-d bool, false when the new
+        Gram is not positive definite or the factor not finite (then ``factor`` is garbage:
+        keep the old state; nothing is raised, so a branch-free program can select).
+    """
+    gram = add_gram_upper(gram, x, beta)
+    factor, info = torch.linalg.cholesky_ex(gram, upper=True)
+    return gram, factor, (info == 0) & torch.isfinite(factor).all()
+
+
+def update_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
+    """``b <- beta * b + X^T Y`` for ``targets: (m, c)``, ``x: (k, m)``, one-hot ``onehot: (k, c)`` (new storage)."""
+    return torch.addmm(targets, x.t(), onehot, beta=beta)
 
 
 def cholesky_upper(a: torch.Tensor) -> torch.Tensor:
@@ -206,15 +192,6 @@ def solve(r: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """
     z = torch.linalg.solve_triangular(r.T, b, upper=False)  # R^T z = b
     return torch.linalg.solve_triangular(r, z, upper=True)
-
-
-def solve_vector(r: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """``(R^T R)^{-1} x`` for ``x: (m,)``: two BLAS-2 triangular solves.
-
-    ``torch.cholesky_solve`` on one right-hand side measured ~3x slower than this at m = 500.
-    """
-    p = torch.linalg.solve_triangular(r, x[None, :], upper=True, left=False)  # p R = x^T, p: (1, m)
-    return torch.linalg.solve_triangular(r, p.T, upper=True)[:, 0]
 
 
 def woodbury_solve(inverse: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -246,19 +223,15 @@ class DeferredFactor:
         capacity: ``J``, samples kept before :meth:`full` asks for a fold.
         gram: optional exact ``R0^T R0 (m, m)`` (upper triangle read); saves ``R0^T R0`` at
             the first fold. The object takes ownership (it is updated in place).
-        explicit_inverse: apply ``A0^{-1}`` as one mat-vec with ``P0 = A0^{-1}`` (computed
-            from ``R0`` by ``cholesky_inverse`` at the first push after each fold) rather than
-            two triangular solves with ``R0``; measured ~60 us faster per sample at m = 500.
     """
 
-    def __init__(self, r0: torch.Tensor, capacity: int = 64, gram: torch.Tensor | None = None, explicit_inverse: bool = True) -> None:
+    def __init__(self, r0: torch.Tensor, capacity: int = 64, gram: torch.Tensor | None = None) -> None:
         if capacity < 1:
             raise ValueError(f"DeferredFactor: capacity must be >= 1, got {capacity}")
         m = r0.shape[0]
         self.r0 = r0
         self.gram = gram
         self.inverse = torch.jit.annotate(Optional[torch.Tensor], None)  # P0 = A0^{-1} (m, m), made on demand
-        self.explicit_inverse = explicit_inverse
         self.capacity = int(capacity)
         self.samples = torch.empty(self.capacity, m, dtype=r0.dtype)  # U: (J, m), rows x / sqrt(s_i)
         self.correction = torch.empty(self.capacity, m, dtype=r0.dtype)  # K: (J, m)
@@ -309,11 +282,7 @@ class DeferredFactor:
         u = self.samples[j]
         torch.mul(x, 1.0 / root, out=u)
         k = self.correction[:j]
-        if self.explicit_inverse:
-            q, h = woodbury_solve(self.a0_inverse(), k, u)
-        else:
-            h = solve_vector(self.r0, u)
-            q = torch.addmv(h, k.T, torch.mv(k, u), alpha=-1.0) if j > 0 else h
+        q, h = woodbury_solve(self.a0_inverse(), k, u)
         delta = 1.0 + float(torch.dot(u, q))
         if not math.isfinite(delta):
             raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")
@@ -347,18 +316,18 @@ class DeferredFactor:
         return self._refactor(self._current_gram())
 
     def add_block(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
-        """``A <- beta A + X^T X`` for a block ``x: (k, m)`` by one re-factorization.
+        """``A <- beta A + X^T X`` for a block ``x: (k, m)`` by one re-factorization (:func:`refactor`).
 
-        Like :func:`rank_k_update`, but reuses the Gram this object keeps (no ``R^T R``
-        once it is known, e.g. from ``gram=`` or an earlier fold) and keeps the new one.
-        Pending samples are included. Returns the new upper factor ``(m, m)``. All or
-        nothing: when the new Gram is not positive definite (e.g. samples whose squares
-        overflow) it raises ``FloatingPointError`` and the state is exactly as before.
+        Reuses the Gram this object keeps (no ``R^T R`` once it is known, e.g. from ``gram=``
+        or an earlier fold) and keeps the new one. Pending samples are included. Returns the
+        new upper factor ``(m, m)``. All or nothing: when the new Gram is not positive
+        definite (e.g. samples whose squares overflow) it raises ``FloatingPointError`` and
+        the state is exactly as before.
         """
-        gram = self.gram
-        if gram is None and self.count == 0 and self.scale == 1.0:
-            return self._refactor(gram_upper(self.r0, x, beta))  # one pass over R and X
-        return self._refactor(add_gram_upper(self._current_gram(), x, beta))
+        gram, factor, ok = refactor(self._current_gram(), x, beta)
+        if not bool(ok):
+            raise FloatingPointError("the regularized Gram matrix is not positive definite: increase lambda or check the features for NaN/Inf")
+        return self._adopt(gram, factor)
 
     def _current_gram(self) -> torch.Tensor:
         """``s (A0 + U^T U)`` (upper triangle), in new storage: the kept Gram is only replaced
@@ -373,7 +342,11 @@ class DeferredFactor:
 
     def _refactor(self, gram: torch.Tensor) -> torch.Tensor:
         """Start afresh from ``A0 = gram``: ``R0 = chol(gram)``, empty buffer (nothing changes if it raises)."""
-        self.r0 = cholesky_upper(gram)
+        return self._adopt(gram, cholesky_upper(gram))
+
+    def _adopt(self, gram: torch.Tensor, factor: torch.Tensor) -> torch.Tensor:
+        """``A0 = gram`` with its upper factor ``R0 = factor``; the buffer emptied."""
+        self.r0 = factor
         self.gram = gram
         self.inverse = None  # recomputed from the new R0 at the next push, not accumulated
         self.count = 0

@@ -39,10 +39,17 @@ _F64 = torch.float64
 
 
 class BiasFeature(nn.Module):
-    """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended."""
+    """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended.
+
+    The one bias feature of the RLSC family: :meth:`RLSC.transform`, :meth:`RLSC.as_module`
+    and the exported controller's update use it.
+    """
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         return torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=phi.dtype, device=phi.device)], dim=1)
+
+
+_BIAS = BiasFeature()
 
 
 class LinearScorer(nn.Module):
@@ -112,9 +119,7 @@ class RLSC(Learner):
     def transform(self, x: torch.Tensor) -> torch.Tensor:
         """Features the linear model sees: ``(n, d) -> (n, m)`` float64 (the bias column last)."""
         phi = self._map(x)
-        if self.fit_intercept:
-            phi = torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=_F64)], dim=1)
-        return phi
+        return _BIAS(phi) if self.fit_intercept else phi
 
     @property
     def n_outputs(self) -> int:

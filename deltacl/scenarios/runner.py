@@ -27,6 +27,7 @@ from deltacl.learners.base import Learner
 from deltacl.learners.memory import check_memory
 from deltacl.loggers.tensorboard import TensorBoardLogger
 from deltacl.metrics import AccuracyMatrix
+from deltacl.scenarios import checkpoint
 from deltacl.scenarios.days import DaysScenario, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
@@ -166,7 +167,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
             if config.checkpoints:  # one per group: the first order's final model
-                save_checkpoint(ckpt_dir / f"{subject}__{order_name(order)}__{setting}.pt", first.learner, experiences[order[-1]], chain, config, signal_meta)
+                save_checkpoint(ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting), first.learner, experiences[order[-1]], chain, config, signal_meta)
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
             store.write(unit, [row for r in results for row in r.rows])
             if logger is not None:
@@ -307,20 +308,10 @@ def selected_from_files(folder: Path) -> list[dict]:
 
 
 def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig, signal_meta: dict) -> None:
-    """Final model of a stream, with what a deployment needs: the normalization statistics it
-    was last used with, the signal chain, and the recording's fs, mains, channels and classes.
-    Plain tensors, strings and numbers only (``torch.load(..., weights_only=True)``)."""
-    payload = {
-        **signal_meta,
-        "subject": last.subject,
-        "learner": learner.name,
-        "state": learner.state_dict(),
-        "norm_min": last.stats.minimum.clone(),
-        "norm_max": last.stats.maximum.clone(),
-        "norm_source": config.norm_source,
-        "chain": {k: (list(v) if isinstance(v, tuple) else v) for k, v in chain.describe().items()},
-    }
-    atomic_torch_save(payload, path)  # temp file with the pid, no partial file on a full disk
+    """Final model of a stream (:func:`deltacl.scenarios.checkpoint.save_checkpoint`)."""
+    checkpoint.save_checkpoint(
+        path, learner, subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta
+    )
 
 
 def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, class_names: list[str], per_day: int = 400) -> None:

@@ -134,6 +134,15 @@ class SignalChain:
         self.block = int(block)
 
     def describe(self) -> dict[str, object]:
+        """The settings as plain data (checkpoints, result rows); :meth:`from_description` inverts it.
+
+        Example:
+            >>> chain = SignalChain(mode="causal", band_high=450.0, window_ms=150.0)
+            >>> chain.describe()["band"]
+            [20.0, 450.0]
+            >>> SignalChain.from_description(chain.describe()).describe() == chain.describe()
+            True
+        """
         return {
             "filter_mode": self.mode,
             "notch_quality": self.notch_quality,
@@ -143,6 +152,29 @@ class SignalChain:
             "hop_ms": self.hop_ms,
             "round_to_samples": self.round_to_samples,
         }
+
+    @classmethod
+    def from_description(cls, description: dict[str, object], block: int = 32) -> "SignalChain":
+        """The chain :meth:`describe` described; its values are checked as the constructor checks them.
+
+        ``round_to_samples`` absent: a description of deltacl 0.1, which never rounded. A
+        description without these keys raises ``KeyError``, a malformed band ``TypeError``, a bad
+        value the constructor's :class:`ConfigError`.
+        """
+        band = description["band"]
+        if not isinstance(band, (list, tuple)) or len(band) != 2:
+            raise TypeError(f"band: expected [low, high], got {band!r}")
+        return cls(
+            mode=description["filter_mode"],
+            notch_quality=description["notch_quality"],
+            band_low=band[0],
+            band_high=band[1],
+            band_order=description["band_order"],
+            window_ms=description["window_ms"],
+            hop_ms=description["hop_ms"],
+            round_to_samples=description.get("round_to_samples", False),
+            block=block,
+        )
 
     def band_edges(self, fs: float) -> tuple[float, float | None]:
         """``(low, high)`` in Hz at ``fs`` (``high`` resolved from ``"auto"``; ``None``: high-pass)."""

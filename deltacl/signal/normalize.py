@@ -4,12 +4,17 @@ The statistics are data, not hidden state: which data they came from (the day's
 calibration split, the whole day, or the first training day frozen) is chosen by the
 scenario and written into every result row, because per-day statistics are themselves a
 form of adaptation (SPEC §3.4).
+
+The maths is two TorchScript functions, :func:`min_max_fit` and :func:`min_max_apply`,
+used by :class:`MinMaxStats` (offline) and by the exported controller, which keeps the
+statistics as its own state (its ``calibrate`` is :func:`min_max_fit` on the device).
 """
 
 from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
+from typing import Tuple
 
 import torch
 
@@ -22,6 +27,23 @@ def inverse_span(minimum: torch.Tensor, maximum: torch.Tensor) -> torch.Tensor:
     span = maximum - minimum
     ones = torch.ones_like(span)
     return torch.where(span > 0, ones / torch.where(span > 0, span, ones), ones)
+
+
+def min_max_fit(features: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(minimum, maximum, scale)`` per channel of ``features: (n, channels)``, ``n >= 1``.
+
+    Example:
+        >>> min_max_fit(torch.tensor([[0.0, 1.0], [2.0, 1.0]]))
+        (tensor([0., 1.]), tensor([2., 1.]), tensor([0.5000, 1.0000]))
+    """
+    minimum = features.min(0).values
+    maximum = features.max(0).values
+    return minimum, maximum, inverse_span(minimum, maximum)
+
+
+def min_max_apply(features: torch.Tensor, minimum: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """``(features - min) * scale`` for ``features: (n, channels)``; nothing clipped (TorchScript-able)."""
+    return (features - minimum) * scale
 
 
 @dataclass(frozen=True)
@@ -42,7 +64,8 @@ class MinMaxStats:
         """Statistics of ``features: (n, channels)``."""
         if features.ndim != 2 or features.shape[0] == 0:
             raise ValueError(f"{source}: min-max statistics need a non-empty (n, channels) matrix, got {tuple(features.shape)}")
-        stats = cls(features.min(dim=0).values, features.max(dim=0).values)
+        minimum, maximum, _ = min_max_fit(features)
+        stats = cls(minimum, maximum)
         dead = stats.dead_channels()
         if dead:
             warnings.warn(
@@ -62,4 +85,4 @@ class MinMaxStats:
 
     def apply(self, features: torch.Tensor) -> torch.Tensor:
         """``(features - min) / (max - min)``; values outside the fitted range are kept, not clipped."""
-        return (features - self.minimum) * self.scale
+        return min_max_apply(features, self.minimum, self.scale)

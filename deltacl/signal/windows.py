@@ -1,4 +1,17 @@
-"""Root-mean-square features over sliding windows."""
+"""Root-mean-square features over sliding windows: offline frames and the streaming block form.
+
+RMS is ``sqrt(sum of squares / window)``. Offline (:meth:`RMSWindows.forward`) the sums are
+taken over frames of the filtered signal; a streaming device keeps the sum of squares of each
+``hop``-long block (:meth:`RMSWindows.block_power`) and adds the last ``window / hop`` of
+them (:meth:`RMSWindows.of_blocks`). Both end in :func:`rms_of_power`.
+
+Example (the two forms agree):
+    >>> rms = RMSWindows(window=4, hop=2)
+    >>> x = torch.arange(8.0).reshape(8, 1)
+    >>> blocks = torch.stack([rms.block_power(x[i : i + 2]) for i in range(0, 8, 2)])
+    >>> rms(x)[-1], rms.of_blocks(blocks[-2:])
+    (tensor([5.6125]), tensor([5.6125]))
+"""
 
 from __future__ import annotations
 
@@ -6,6 +19,11 @@ import torch
 from torch import nn
 
 from deltacl.errors import ConfigError
+
+
+def rms_of_power(power: torch.Tensor, window: int) -> torch.Tensor:
+    """RMS from the sum of squares ``power`` of ``window`` samples (TorchScript-able)."""
+    return torch.sqrt(power / float(window))
 
 
 def n_windows(length: int, window: int, hop: int) -> int:
@@ -37,7 +55,22 @@ class RMSWindows(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x: (n, channels)`` -> ``(n_windows, channels)``; ``n`` must be >= ``window``."""
+        if not torch.jit.is_scripting():
+            self._check_length(x)
+        frames = x.unfold(0, self.window, self.hop)  # (n_windows, channels, window)
+        return rms_of_power(frames.square().sum(dim=-1), self.window)
+
+    @torch.jit.export
+    def block_power(self, y: torch.Tensor) -> torch.Tensor:
+        """Sum of squares per channel of one block ``y: (hop, channels)`` -> ``(channels,)``."""
+        return (y * y).sum(0)
+
+    @torch.jit.export
+    def of_blocks(self, powers: torch.Tensor) -> torch.Tensor:
+        """RMS of the window made of the blocks ``powers: (window / hop, channels)`` -> ``(channels,)``."""
+        return rms_of_power(powers.sum(0), self.window)
+
+    @torch.jit.unused
+    def _check_length(self, x: torch.Tensor) -> None:
         if x.shape[0] < self.window:
             raise ConfigError("preprocessing.chain.window_ms", f"a window no longer than the signal piece ({x.shape[0]} samples)", self.window)
-        frames = x.unfold(0, self.window, self.hop)  # (n_windows, channels, window)
-        return frames.square().mean(dim=-1).sqrt()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import warnings
 from collections import Counter
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 import torch
 
 from deltacl.data.synthetic import SyntheticDelta
-from deltacl.errors import DataFormatError
+from deltacl.errors import ConfigError, DataFormatError
 from deltacl.export.build import controller_from_checkpoint, load_controller, save_controller
 from deltacl.learners import RFRLSC
 from deltacl.scenarios.days import DaysScenario
@@ -165,3 +166,36 @@ def test_export_out_path_that_cannot_be_a_file_is_one_clear_line(trained, tmp_pa
         result = subprocess.run([sys.executable, "-m", "deltacl.export", str(run_dir), "--out", str(out)], capture_output=True, text=True, timeout=120)
         assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-800:]
         assert f"{out}: field '--out'" in result.stderr and why in result.stderr and ".tmp" not in result.stderr
+
+
+@pytest.mark.parametrize("norm_source", ["day", "frozen", None])
+def test_export_warns_when_the_model_was_not_normalized_as_the_device_does(trained, tmp_path, norm_source):
+    _, _, ckpt = trained
+    payload = torch.load(ckpt, weights_only=True)
+    assert payload["norm_source"] == "calibration"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the run's own checkpoint: no warning
+        controller_from_checkpoint(ckpt)
+    if norm_source is None:
+        del payload["norm_source"]
+    else:
+        payload["norm_source"] = norm_source
+    path = tmp_path / "S__0__incremental.pt"
+    torch.save(payload, path)
+    shown = repr(norm_source) if norm_source else "'not recorded'"
+    with pytest.warns(UserWarning, match=rf"{path}: the model was trained with min-max statistics from {shown} .* the device calibrates them from the day's calibration recording"):
+        controller = controller_from_checkpoint(path)
+    assert torch.equal(controller.norm_min64, payload["norm_min"].double())  # exported as it is, the device recalibrates
+
+
+def test_export_takes_the_learner_kind_from_the_checkpoint_name(trained, tmp_path):
+    _, _, ckpt = trained
+    payload = torch.load(ckpt, weights_only=True)
+    for name in ("knn", "no such learner", None):
+        torch.save({**payload, "learner": name}, tmp_path / "other.pt")
+        with pytest.raises(ConfigError, match=r"learner: expected an RLSC-family learner with an exact update \(rf_rlsc, rlsc\)"):
+            controller_from_checkpoint(tmp_path / "other.pt")
+    # an RF-RLSC state under the linear learner's name: the random features are not silently used
+    torch.save({**payload, "learner": "rlsc"}, tmp_path / "linear.pt")
+    with pytest.raises(DataFormatError, match="state.factor"):
+        controller_from_checkpoint(tmp_path / "linear.pt")

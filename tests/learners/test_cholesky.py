@@ -13,10 +13,10 @@ from deltacl.learners.cholesky import (
     cholesky_upper,
     gram_upper,
     rank_k_update,
-    rank_one_update,
+    refactor,
     script_deferred_factor,
     solve,
-    solve_vector,
+    update_targets,
     woodbury_solve,
 )
 
@@ -43,18 +43,26 @@ def lower_is_zero(r: torch.Tensor) -> bool:
 
 
 @FAST
-@given(m=st.integers(1, 30), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0), buffered=st.booleans())
-def test_rank_one_update_matches_explicit_factor(m: int, seed: int, beta: float, buffered: bool) -> None:
-    a, r = spd_factor(m, seed)
-    x = samples(1, m, seed)[0]
-    buffers = (torch.empty_like(r), torch.empty_like(r)) if buffered else None
-    r_before = r.clone()
-    r1, gain = rank_one_update(r, x, beta, buffers)
-    a1 = beta * a + torch.outer(x, x)
-    assert torch.equal(r, r_before), "the input factor must not be modified"
+@given(m=st.integers(1, 30), k=st.integers(1, 12), seed=st.integers(0, 10_000), beta=st.floats(0.3, 1.0))
+def test_refactor_is_the_factor_of_the_forgotten_gram_plus_the_block(m: int, k: int, seed: int, beta: float) -> None:
+    a, _ = spd_factor(m, seed)
+    x = samples(k, m, seed)
+    gram, r1, ok = refactor(a.clone(), x, beta)
+    a1 = beta * a + x.T @ x
+    assert bool(ok)
+    assert (torch.triu(gram) - torch.triu(a1)).abs().max() <= TOL
     assert (r1 - torch.linalg.cholesky(a1, upper=True)).abs().max() <= TOL
-    assert (gain - torch.linalg.solve(a1, x)).abs().max() <= TOL
     assert lower_is_zero(r1)
+    targets = samples(m, 3, seed + 1)
+    onehot = torch.nn.functional.one_hot(torch.arange(k) % 3, 3).to(F64)
+    assert (update_targets(targets, x, onehot, beta) - (beta * targets + x.T @ onehot)).abs().max() <= TOL
+
+
+def test_refactor_flags_what_it_cannot_factor_instead_of_raising() -> None:
+    a, _ = spd_factor(4, 1)
+    x = samples(2, 4, 1)
+    assert not bool(refactor(-a, x, 1.0)[2])
+    assert not bool(refactor(a.clone(), x * float("inf"), 1.0)[2])
 
 
 @FAST
@@ -105,11 +113,10 @@ def test_add_gram_upper_updates_the_upper_triangle_in_place(m: int, k: int, bloc
     steps=st.lists(st.floats(0.5, 1.0), min_size=1, max_size=20),
     seed=st.integers(0, 10_000),
     with_gram=st.booleans(),
-    explicit_inverse=st.booleans(),
 )
-def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps: list[float], seed: int, with_gram: bool, explicit_inverse: bool) -> None:
+def test_deferred_factor_gains_and_factor_are_exact(m: int, capacity: int, steps: list[float], seed: int, with_gram: bool) -> None:
     a, r = spd_factor(m, seed)
-    lazy = DeferredFactor(r, capacity=capacity, gram=a.clone() if with_gram else None, explicit_inverse=explicit_inverse)
+    lazy = DeferredFactor(r, capacity=capacity, gram=a.clone() if with_gram else None)
     x = samples(len(steps), m, seed)
     for xi, beta in zip(x, steps):
         a = beta * a + torch.outer(xi, xi)
@@ -182,7 +189,6 @@ def test_solves() -> None:
     a, r = spd_factor(7, 4)
     b = samples(3, 7, 4).T
     assert (solve(r, b) - torch.linalg.solve(a, b)).abs().max() <= TOL
-    assert (solve_vector(r, b[:, 0]) - torch.linalg.solve(a, b[:, 0])).abs().max() <= TOL
     u = samples(2, 7, 5)
     lazy = DeferredFactor(r, capacity=4)  # builds the Sherman-Morrison row K of u[0]
     lazy.push(u[0])
@@ -200,7 +206,7 @@ def test_kernels_are_torchscript_compatible() -> None:
     a, r = spd_factor(5, 6)
     x = samples(3, 5, 6)
     for fn, args in (
-        (solve_vector, (r, x[0])),
+        (update_targets, (r, x, x @ r, 0.9)),
         (rank_k_update, (r, x, 0.9)),
         (gram_upper, (r, x, 0.9, 2)),
         (add_gram_upper, (r.T @ r, x, 0.9, 2)),
@@ -211,9 +217,8 @@ def test_kernels_are_torchscript_compatible() -> None:
     q1, h1 = torch.jit.script(woodbury_solve)(p, x[:2], x[2])
     q2, h2 = woodbury_solve(p, x[:2], x[2])
     assert torch.allclose(q1, q2, atol=1e-12, rtol=0) and torch.allclose(h1, h2, atol=1e-12, rtol=0)
-    r1, g1 = torch.jit.script(rank_one_update)(r, x[0], 0.8, None)
-    r2, g2 = rank_one_update(r, x[0], 0.8)
-    assert torch.allclose(r1, r2, atol=1e-12, rtol=0) and torch.allclose(g1, g2, atol=1e-12, rtol=0)
+    got, want = torch.jit.script(refactor)(r.T @ r, x, 0.8), refactor(r.T @ r, x, 0.8)
+    assert all(torch.equal(g, w) for g, w in zip(got, want))
 
 
 def test_deferred_factor_is_torchscript_compatible() -> None:

@@ -130,3 +130,39 @@ def test_minmax_dead_channel_warns_and_maps_to_zero():
         stats = MinMaxStats.fit(x, "day 3")
     assert stats.dead_channels() == [1]
     assert torch.equal(stats.apply(x)[:, 1], torch.zeros(2))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"mode": "causal", "band_high": 450.0, "window_ms": 150.0, "hop_ms": 25.0},
+        {"notch_quality": None, "band_high": None, "band_order": 2, "round_to_samples": False},
+        {"band_low": 10.0, "band_high": "auto", "notch_quality": 20.0},
+    ],
+)
+def test_from_description_inverts_describe(kwargs):
+    chain = SignalChain(**kwargs)
+    again = SignalChain.from_description(chain.describe())
+    assert again.describe() == chain.describe()
+    assert torch.equal(again.sos(2000.0, 50.0), chain.sos(2000.0, 50.0))
+    assert again.window_samples(512.0) == chain.window_samples(512.0) if chain.round_to_samples else True
+
+
+def test_from_description_of_an_old_checkpoint_never_rounds_and_checks_values():
+    old = {k: v for k, v in SignalChain().describe().items() if k != "round_to_samples"}  # deltacl 0.1
+    assert SignalChain.from_description(old).round_to_samples is False
+    with pytest.raises(ConfigError, match="preprocessing.chain.hop_ms"):
+        SignalChain.from_description({**old, "hop_ms": -1.0})
+    with pytest.raises(TypeError, match="band"):
+        SignalChain.from_description({**old, "band": 20.0})
+    with pytest.raises(KeyError):
+        SignalChain.from_description({k: v for k, v in old.items() if k != "window_ms"})
+
+
+def test_streaming_rms_blocks_equal_the_offline_windows():
+    x = torch.from_numpy(np.random.default_rng(1).standard_normal((1200, 3)))
+    rms = RMSWindows(400, 100)
+    blocks = torch.stack([rms.block_power(x[a : a + 100]) for a in range(0, 1200, 100)])
+    streamed = torch.stack([rms.of_blocks(blocks[i - 4 : i]) for i in range(4, 13)])
+    assert torch.allclose(streamed, rms(x), rtol=1e-12, atol=0)
