@@ -159,7 +159,7 @@ class ReferencePipeline:
         self.window, self.hop = controller.window, controller.hop
         minimum = controller.norm_min64.float()
         self.stats = MinMaxStats(minimum, minimum + 1.0 / controller.norm_scale64.float())
-        self.rff = RandomFourierFeatures.from_buffers(controller.omega.float(), controller.phase.float())
+        self.rff = RandomFourierFeatures.from_buffers(controller.omega64.float(), controller.phase64.float())
         self.weights = controller.weights.float()
         self.unseen = ~controller.seen
         self.state: torch.Tensor | None = None

@@ -10,9 +10,9 @@ first fitted on a previous day's 518 windows. Methods:
   per-sample rank-1 update ``choldate.cholupdate(R, x)`` followed by two triangular solves
   (``scipy.linalg.solve_triangular``, BLAS on one thread: its fastest setting here) per
   sample for ``W``.
-* streaming — ours: :meth:`RFRLSC.learn_one` per raw window (feature map included), also
-  with the deferred factor's triangular-solve variant; the previous semiseparable
-  :func:`rank_one_update` step; and (b) per sample, on precomputed features. Median and p99
+* streaming — ours: :meth:`RFRLSC.learn_one` per raw window (feature map included); the
+  previous semiseparable :func:`rank_one_update` step (no longer in the package: its
+  reference implementation lives in this file); and (b) per sample, on precomputed features. Median and p99
   over all streamed samples (repeats interleaved).
 
 Daily-update times exclude the RF feature map (common to every method; printed on its own
@@ -34,7 +34,6 @@ import scipy.linalg
 import torch
 
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.learners.cholesky import DeferredFactor, rank_one_update
 
 M, LAM, GAMMA = 500, 0.01, 0.5
 REPS, CLASSES, WINDOWS, CHANNELS = 2, 7, 37, 64
@@ -131,6 +130,44 @@ def choldate_day(state: tuple[np.ndarray, np.ndarray], phi: np.ndarray, y: np.nd
 
 
 # -- the previous streaming step (semiseparable rank-1 update of R itself) ----------------
+def rank_one_update(
+    r: torch.Tensor, x: torch.Tensor, beta: float = 1.0, buffers: tuple[torch.Tensor, torch.Tensor] | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Upper factor of ``beta * R^T R + x x^T``, and ``A'^{-1} x`` for the weight update.
+
+    The package's per-sample step before :class:`DeferredFactor`, kept here as this bench's
+    reference only: with ``p = R^{-T} x``, ``A' = R^T (I + p p^T) R`` and the factor of
+    ``I + p p^T`` is semiseparable (method C1 of Gill, Golub, Murray & Saunders, 1974), so
+    ``R' = L^T R`` is one cumulative sum over rows (~5 passes over ``R``, memory-bound).
+
+    Args:
+        r: ``(m, m)`` upper-triangular factor with positive diagonal (not modified).
+        x: ``(m,)`` new sample.
+        beta: forgetting factor in (0, 1] applied to the old information.
+        buffers: two ``(m, m)`` scratch tensors, distinct from ``r``, to avoid allocation in
+            a streaming loop; the new factor is written into ``buffers[0]``.
+    Returns:
+        ``(r_new (m, m), gain (m,))`` with ``gain = (beta R^T R + x x^T)^{-1} x``. The gain
+        needs no solve with ``r_new``: ``(I + p p^T)^{-1} p = p / (1 + |p|^2)``.
+    """
+    scale = beta**0.5
+    p = torch.linalg.solve_triangular(r, x[None, :], upper=True, left=False)[0].div_(scale)  # p^T (sR) = x^T
+    inv_sigma = torch.cumsum(p * p, 0).add_(1.0)
+    inv_sigma_prev = torch.cat([inv_sigma.new_ones(1), inv_sigma[:-1]])
+    d = torch.sqrt(inv_sigma / inv_sigma_prev)
+    coef = p / (inv_sigma_prev * d)
+    gain = torch.linalg.solve_triangular(r, (p / (scale * inv_sigma[-1]))[:, None], upper=True)[:, 0]
+    result, prefix = buffers if buffers is not None else (torch.empty_like(r), torch.empty_like(r))
+    # prefix[j] = sum_{i<=j} p_i (sR)[i, :]; its last row is the full sum (x), so the tail
+    # sum_{i>j} p_i (sR)[i, :] = -(prefix[j] - prefix[-1]) is exactly zero below the diagonal.
+    torch.mul(r, (p * scale)[:, None], out=result)
+    torch.cumsum(result, 0, out=prefix)
+    prefix.sub_(prefix[-1:].clone())
+    torch.mul(r, (d * scale)[:, None], out=result)
+    result.addcmul_(prefix, coef[:, None], value=-1.0)
+    return result, gain
+
+
 class SemiseparableStream:
     """The per-sample update before the deferred factor: ``rank_one_update`` on ``R`` + ``W`` step."""
 
@@ -169,14 +206,14 @@ def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tenso
     rf.fit(*prev)
     phi_prev, phi_day = rf.transform(prev[0]), rf.transform(today[0])
     phi_all, y_all = torch.cat([phi_prev, phi_day]), torch.cat([prev[1], today[1]])
-    base = RLSC(lam=LAM).fit(phi_prev, prev[1])
+    base = RLSC(lam=LAM, fit_intercept=False).fit(phi_prev, prev[1])  # on RF features: no bias column, as RFRLSC
 
     phi_np, y_np = phi_day.numpy(), today[1].numpy()
     fast = 3  # runs per round of the millisecond cases: their medians pool 3x more samples
     measured = interleaved_medians(
         {
             "ours": (lambda m: m.update(phi_day, today[1]), lambda: copy.deepcopy(base), fast),
-            "batch": (lambda _: RLSC(lam=LAM).fit(phi_all, y_all), lambda: None, fast),
+            "batch": (lambda _: RLSC(lam=LAM, fit_intercept=False).fit(phi_all, y_all), lambda: None, fast),
             "features": (lambda x: rf.transform(x), lambda: today[0], fast),
             "choldate": (lambda s: choldate_day(s, phi_np, y_np), lambda: choldate_state(base), 1),
         },
@@ -208,12 +245,6 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
         times = stream_times(lambda i: model.learn_one(x[i], ys[i]), n)
         return times, model.weights
 
-    def triangular() -> tuple[np.ndarray, torch.Tensor]:
-        model = copy.deepcopy(base)
-        model._deferred = DeferredFactor(model._deferred.r0, model.fold_every, explicit_inverse=False)
-        times = stream_times(lambda i: model.learn_one(x[i], ys[i]), n)
-        return times, model.weights
-
     def previous() -> tuple[np.ndarray, torch.Tensor]:
         stream = SemiseparableStream(copy.deepcopy(base))
         times = stream_times(lambda i: stream.learn_one(x[i], ys[i]), n)
@@ -227,7 +258,7 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
         return times, torch.from_numpy(out[-1])
 
     results: dict[str, tuple[np.ndarray, float]] = {}
-    methods = {"ours": ours, "triangular": triangular, "previous": previous, "original": original}
+    methods = {"ours": ours, "previous": previous, "original": original}
     for fn in methods.values():  # warm-up
         fn()
     pooled: dict[str, list[np.ndarray]] = {k: [] for k in methods}
@@ -242,7 +273,6 @@ def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.T
     total = n * repeats
     return [
         Row(f"stream: ours, RFRLSC.learn_one (deferred, J={base.fold_every}) [{total}]", *stats["ours"], t_b / stats["ours"][0], results["ours"][1], f"{'PASS' if ok else 'FAIL'} (median <= {STREAM_MEDIAN_US:.0f} us)"),
-        Row(f"stream: ours with 2 triangular solves, not P0 u [{total}]", *stats["triangular"], t_b / stats["triangular"][0], results["triangular"][1]),
         Row(f"stream: previous, semiseparable rank_one_update [{total}]", *stats["previous"], t_b / stats["previous"][0], results["previous"][1]),
         Row(f"stream: (b) choldate.cholupdate + 2 solves [{total}]", *stats["original"], 1.0, results["original"][1]),
     ]

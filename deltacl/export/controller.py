@@ -201,17 +201,9 @@ class Controller(nn.Module):
         self.register_buffer("bias", torch.zeros(n_labels, dtype=dtype))
         self._refresh_tick_weights()
 
-    # the random-feature draw, for Python callers (TorchScript modules expose no properties)
-    __jit_unused_properties__ = ["omega", "phase", "omega64", "phase64"]
-
-    @property
-    def omega(self) -> torch.Tensor | None:
-        """``(channels, M)`` draw of the tick's feature map in its dtype; ``None`` for linear RLSC."""
-        return self.rff.omega if self.use_rff else None
-
-    @property
-    def phase(self) -> torch.Tensor | None:
-        return self.rff.phase if self.use_rff else None
+    # the random-feature draw as the checkpoint holds it, for Python callers (a TorchScript
+    # module has no properties: there it is rff64.omega / rff64.phase); None for linear RLSC
+    __jit_unused_properties__ = ["omega64", "phase64"]
 
     @property
     def omega64(self) -> torch.Tensor | None:
