@@ -33,7 +33,7 @@ import deltacl
 from deltacl.errors import ConfigError, DataFormatError
 from deltacl.export.controller import DEFAULT_FAULT_LIMIT, DEFAULT_SAFE_GESTURE, Controller
 from deltacl.export.settings import check_controller_settings
-from deltacl.scenarios.checkpoint import exact_learner_class, find_checkpoint, fit_intercept_of, has_random_features, read_checkpoint  # noqa: F401 (find_checkpoint: imported from here by callers)
+from deltacl.scenarios.checkpoint import find_checkpoint, fit_intercept_of, has_random_features, read_checkpoint  # noqa: F401 (find_checkpoint: imported from here by callers)
 from deltacl.signal.chain import SignalChain
 
 METADATA = "metadata.json"
@@ -93,7 +93,7 @@ def controller_from_checkpoint(
         chain = SignalChain.from_description({**chain_cfg, "filter_mode": "causal"})
     except (TypeError, IndexError, KeyError) as exc:
         raise DataFormatError(path, "chain", "the signal chain's settings as a run writes them", f"{chain_cfg} ({exc})") from None
-    random_features = has_random_features(exact_learner_class(ckpt))
+    random_features = has_random_features(state)
     fs = float(ckpt["fs"])
     window, hop = chain.window_samples(fs)
     class_names = list(ckpt["class_names"])

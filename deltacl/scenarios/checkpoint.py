@@ -110,13 +110,6 @@ def exact_learner_class(ckpt: dict[str, Any]) -> type:
     return cls
 
 
-def has_random_features(cls: type) -> bool:
-    """Whether the learner class maps its inputs through random Fourier features (``omega``, ``phase``)."""
-    from deltacl.learners.rf_rlsc import RFRLSC
-
-    return issubclass(cls, RFRLSC)
-
-
 # -- reading an untrusted checkpoint -----------------------------------------------------------
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """A stream checkpoint, every field the controller uses checked (shapes, dtypes, finite)."""
@@ -130,7 +123,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     state, chain = ckpt["state"], ckpt["chain"]
     if not isinstance(state, dict):
         raise DataFormatError(path, "state", "the learner's state dict", type(state).__name__)
-    cls = exact_learner_class(ckpt)
+    exact_learner_class(ckpt)
     if not isinstance(chain, dict) or any(k not in chain for k in CHAIN_KEYS):
         raise DataFormatError(path, "chain", f"the signal chain's settings {list(CHAIN_KEYS)}", chain if not isinstance(chain, dict) else sorted(chain))
     names = ckpt["class_names"]
@@ -142,7 +135,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         _number(path, "powerline", ckpt["powerline"], "a positive mains frequency in Hz, or None", lambda v: v > 0)
     for key in ("norm_min", "norm_max"):
         _tensor(path, key, ckpt[key], (n_channels,))
-    _check_model_state(path, state, n_channels, len(names), has_random_features(cls))
+    _check_model_state(path, state, n_channels, len(names))
     return ckpt
 
 
@@ -156,10 +149,15 @@ def fit_intercept_of(path: Path, state: dict) -> bool:
     return bool(value)
 
 
-def _check_model_state(path: Path, state: dict, n_channels: int, n_labels: int, random_features: bool) -> None:
+def has_random_features(state: dict) -> bool:
+    """Whether the learner's state maps its inputs through random Fourier features (``omega``, ``phase``)."""
+    return "omega" in state or "phase" in state
+
+
+def _check_model_state(path: Path, state: dict, n_channels: int, n_labels: int) -> None:
     """The learner's tensors fit each other, the channels and the class names."""
     n_inputs = n_channels
-    if random_features:
+    if has_random_features(state):
         omega = _tensor(path, "state.omega", state.get("omega"), (n_channels, None))
         _tensor(path, "state.phase", state.get("phase"), (omega.shape[1],))
         n_inputs = omega.shape[1]

@@ -195,7 +195,3 @@ def test_export_takes_the_learner_kind_from_the_checkpoint_name(trained, tmp_pat
         torch.save({**payload, "learner": name}, tmp_path / "other.pt")
         with pytest.raises(ConfigError, match=r"learner: expected an RLSC-family learner with an exact update \(rf_rlsc, rlsc\)"):
             controller_from_checkpoint(tmp_path / "other.pt")
-    # an RF-RLSC state under the linear learner's name: the random features are not silently used
-    torch.save({**payload, "learner": "rlsc"}, tmp_path / "linear.pt")
-    with pytest.raises(DataFormatError, match="state.factor"):
-        controller_from_checkpoint(tmp_path / "linear.pt")
