@@ -12,6 +12,10 @@ normalization from the day's calibration recording, :meth:`Controller.update` fo
 calibration windows into the float64 Cholesky factor exactly as
 :meth:`deltacl.learners.RLSC.update` does (``A <- beta A + Phi^T Phi``, ``W = A^{-1} b``).
 
+With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
+the last column after the feature map (after min-max for linear RLSC, after the random
+Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
+
 The controller is composed of the offline pipeline's own pieces, so each piece of maths has
 one implementation: :class:`~deltacl.signal.sos.SOSFilter` (the tick in its dtype, the
 calibration windows in float64), :class:`~deltacl.signal.windows.RMSWindows` (offline frames
@@ -22,9 +26,6 @@ and :class:`~deltacl.learners.rlsc.BiasFeature` (the model's feature map), and t
 kernel :func:`~deltacl.learners.cholesky.refactor` / :func:`~deltacl.learners.cholesky.update_targets`
 / :func:`~deltacl.learners.cholesky.solve` that ``RLSC.update`` uses. What is the
 controller's own: the fault policy, the majority vote and the state a stream carries.
-With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
-the last column after the feature map (after min-max for linear RLSC, after the random
-Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
 
 Offline, the same decisions come from the pipeline in causal mode
 (``preprocessing=causal``): a run is filtered from the steady state of its first sample,

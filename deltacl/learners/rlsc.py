@@ -33,7 +33,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve
+from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve, update_targets
 
 _F64 = torch.float64
 
@@ -177,8 +177,8 @@ class RLSC(Learner):
         phi = self.transform(x)
         self._add_classes(y)
         beta = self.forgetting
-        self._deferred.add_block(phi, beta)
-        self.targets = torch.addmm(self.targets, phi.T, one_hot(y, self.classes), beta=beta)
+        self._deferred.add_block(phi, beta)  # the shared kernel (cholesky.refactor), as the controller's update
+        self.targets = update_targets(self.targets, phi, one_hot(y, self.classes), beta)
         self.weights = solve(self.factor, self.targets)
         self.n_seen += int(x.shape[0])
         self._buffers = None
