@@ -34,16 +34,23 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve
+from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve, update_targets
 
 _F64 = torch.float64
 
 
 class BiasFeature(nn.Module):
-    """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended."""
+    """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended.
+
+    The one bias feature of the RLSC family: :meth:`RLSC.transform`, :meth:`RLSC.as_module`
+    and the exported controller's update use it.
+    """
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         return torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=phi.dtype, device=phi.device)], dim=1)
+
+
+_BIAS = BiasFeature()
 
 
 class LinearScorer(nn.Module):
@@ -114,9 +121,7 @@ class RLSC(Learner):
     def transform(self, x: torch.Tensor) -> torch.Tensor:
         """Features the linear model sees: ``(n, d) -> (n, m)`` float64 (the bias column last)."""
         phi = self._map(x)
-        if self.fit_intercept:
-            phi = torch.cat([phi, torch.ones(phi.shape[0], 1, dtype=_F64)], dim=1)
-        return phi
+        return _BIAS(phi) if self.fit_intercept else phi
 
     @property
     def n_outputs(self) -> int:
@@ -173,8 +178,8 @@ class RLSC(Learner):
         phi = self.transform(x)
         self._add_classes(y)
         beta = self.forgetting
-        self._deferred.add_block(phi, beta)
-        self.targets = torch.addmm(self.targets, phi.T, one_hot(y, self.classes), beta=beta)
+        self._deferred.add_block(phi, beta)  # the shared kernel (cholesky.refactor), as the controller's update
+        self.targets = update_targets(self.targets, phi, one_hot(y, self.classes), beta)
         self.weights = solve(self.factor, self.targets)
         self.n_seen += int(x.shape[0])
         return self
