@@ -3,24 +3,26 @@
 Tags: ``accuracy/<learner>/<setting>/<subject>/<order>`` with the day position as step;
 ``matrix/<learner>/<setting>/<subject>/<order>`` is a heat-map figure of ``R[i, j]``; the
 hparams plugin gets the learner's hyperparameters with ACC, BWT and FWT per setting.
+Built from ``conf/logger/tensorboard.yaml`` (see :mod:`deltacl.loggers`). The figures are
+plain :class:`matplotlib.figure.Figure` objects (TensorBoard renders them with the Agg
+canvas): the process's matplotlib backend is never changed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from deltacl.metrics import AccuracyMatrix  # noqa: E402
+from deltacl.loggers.base import Logger
+from deltacl.metrics import AccuracyMatrix
 
 
 def matrix_figure(matrix: AccuracyMatrix, day_labels: list[str], title: str):
     """A matplotlib heat map of the accuracy matrix (rows: trained through; columns: tested on)."""
     t = matrix.n_experiences
-    fig, ax = plt.subplots(figsize=(1.0 + 0.7 * t, 0.8 + 0.6 * t))
+    fig = Figure(figsize=(1.0 + 0.7 * t, 0.8 + 0.6 * t))
+    ax = fig.subplots()
     image = ax.imshow(matrix.values, vmin=0.0, vmax=1.0, cmap="viridis")
     for i in range(t):
         for j in range(t):
@@ -42,7 +44,8 @@ def selection_heatmap(rows, cols, values, names, chosen):
     """CV score (mean - 2 std) over a 2-D grid, log axes, the choice marked."""
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(5.2, 4.2))
+    fig = Figure(figsize=(5.2, 4.2))
+    ax = fig.subplots()
     image = ax.pcolormesh(np.asarray(cols, float), np.asarray(rows, float), values, shading="nearest", cmap="viridis")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -57,7 +60,8 @@ def selection_heatmap(rows, cols, values, names, chosen):
 
 
 def selection_curve(axis, values, name, chosen):
-    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    fig = Figure(figsize=(4.8, 3.2))
+    ax = fig.subplots()
     ax.plot(axis, values, "o-", ms=3)
     if name in ("lam", "gamma", "C"):
         ax.set_xscale("log")
@@ -69,7 +73,7 @@ def selection_curve(axis, values, name, chosen):
     return fig
 
 
-class TensorBoardLogger:
+class TensorBoardLogger(Logger):
     """Writes event files under ``<run_dir>/tensorboard``; ``enabled=False`` writes nothing."""
 
     def __init__(self, run_dir: str | Path, enabled: bool = True) -> None:

@@ -66,12 +66,3 @@ class AccuracyMatrix:
         if t < 2:
             return float("nan")
         return float(np.mean([self.values[j - 1, j] - self.chance for j in range(1, t)]))
-
-    def summary(self) -> dict[str, object]:
-        return {
-            "per_day": self.per_day.tolist(),
-            "average_accuracy": self.average_accuracy,
-            "backward_transfer": self.backward_transfer,
-            "forward_transfer": self.forward_transfer,
-            "matrix": self.values.tolist(),
-        }

@@ -1,7 +1,8 @@
 """The paper's figures, from stored results only (no re-training).
 
 Each function takes what the run stored and returns a matplotlib figure; the report command
-writes them as PNG and into TensorBoard.
+writes them as PNG and into TensorBoard. The figures are :class:`matplotlib.figure.Figure`
+objects, not pyplot's: nothing here selects or changes the process's matplotlib backend.
 """
 
 from __future__ import annotations
@@ -9,11 +10,9 @@ from __future__ import annotations
 from collections import defaultdict
 
 import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import numpy as np
+import torch
+from matplotlib.figure import Figure
 
 SETTING_COLORS = {"batch": "#d95f02", "incremental": "#1b9e77", "joint": "#7570b3"}
 
@@ -27,7 +26,8 @@ def per_day_boxplots(rows: list[dict], learners: list[str], settings: list[str])
     n_days = 1 + max(r["day_position"] for r in rows)
     ncols = min(4, len(learners))
     nrows = -(-len(learners) // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), sharey=True, squeeze=False)
+    fig = Figure(figsize=(4.2 * ncols, 3.4 * nrows))
+    axes = fig.subplots(nrows, ncols, sharey=True, squeeze=False)
     for ax in axes.flat[len(learners) :]:
         ax.set_visible(False)
     width = 0.8 / len(settings)
@@ -68,7 +68,8 @@ def paired_difference(rows: list[dict], a: str, b: str, setting: str = "incremen
 
 
 def difference_figure(diffs: dict[int, list[float]], a: str, b: str):
-    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    fig = Figure(figsize=(5.5, 3.4))
+    ax = fig.subplots()
     positions = list(diffs)
     ax.boxplot([diffs[p] for p in positions], positions=positions, patch_artist=True, showfliers=True)
     ax.axhline(0.0, color="black", lw=0.8)
@@ -83,12 +84,13 @@ def difference_figure(diffs: dict[int, list[float]], a: str, b: str):
 def prediction_time_figure(times_us: dict[str, float]):
     """Mean prediction time per window (batched, as measured during the run), log scale."""
     names = sorted(times_us, key=times_us.get)
-    fig, ax = plt.subplots(figsize=(1.2 + 0.9 * len(names), 3.2))
+    fig = Figure(figsize=(1.2 + 0.9 * len(names), 3.2))
+    ax = fig.subplots()
     ax.bar(names, [times_us[n] for n in names], color="#4c72b0")
     ax.set_yscale("log")
     ax.set_ylabel("us per window (batched)")
     ax.set_title("prediction time per learner", fontsize=10)
-    plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
+    matplotlib.artist.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()
     return fig
 
@@ -123,8 +125,9 @@ def kpca_figure(sample: dict, gamma: float, class_names: list[str] | None, title
     project = gaussian_kpca(x, gamma)
     z = project(x).numpy()
     day_ids = sorted(set(days.tolist()))
-    fig, axes = plt.subplots(1, len(day_ids) + 1, figsize=(2.8 * (len(day_ids) + 1), 3.0), sharex=True, sharey=True)
-    cmap = plt.get_cmap("tab10")
+    fig = Figure(figsize=(2.8 * (len(day_ids) + 1), 3.0))
+    axes = fig.subplots(1, len(day_ids) + 1, sharex=True, sharey=True)
+    cmap = matplotlib.colormaps["tab10"]
     for ax, day in zip(axes, day_ids):
         mask = (days == day).numpy()
         for c in sorted(set(labels[mask].tolist())):
@@ -134,7 +137,7 @@ def kpca_figure(sample: dict, gamma: float, class_names: list[str] | None, title
         ax.set_title(f"day {day + 1}", fontsize=9)
     for day in day_ids:
         sel = (days == day).numpy()
-        axes[-1].scatter(z[sel, 0], z[sel, 1], s=3, color=plt.get_cmap("viridis")(day / max(1, len(day_ids) - 1)), label=f"day {day + 1}")
+        axes[-1].scatter(z[sel, 0], z[sel, 1], s=3, color=matplotlib.colormaps["viridis"](day / max(1, len(day_ids) - 1)), label=f"day {day + 1}")
     axes[-1].set_title("all days (colour = day)", fontsize=9)
     axes[0].legend(fontsize=6, markerscale=2, loc="best")
     axes[-1].legend(fontsize=6, markerscale=2, loc="best")
@@ -179,7 +182,8 @@ def m_study_figure(rows: list[dict], title: str):
     """CV accuracy vs the number of random features M, with the exact Gaussian kernel as bound."""
     rf = sorted((int(float(r["n_features"])), float(r["mean"]), float(r["std"])) for r in rows if r["model"] == "rf_rlsc")
     kernel = next((float(r["mean"]) for r in rows if r["model"] == "kernel_rlsc"), None)
-    fig, ax = plt.subplots(figsize=(4.8, 3.2))
+    fig = Figure(figsize=(4.8, 3.2))
+    ax = fig.subplots()
     m, mean, std = (np.array(v) for v in zip(*rf))
     ax.errorbar(m, mean, yerr=std, fmt="o-", ms=3, capsize=2, label="RF-RLSC (CV mean +- std)")
     if kernel is not None:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import json
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
@@ -34,6 +35,7 @@ from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
 from deltacl.scenarios.experiences import Experience
+from deltacl.scenarios.store import ResultRow, StreamFacts
 
 SETTINGS = ("batch", "incremental", "joint")
 
@@ -47,7 +49,7 @@ def order_name(order: Sequence[int]) -> str:
 class StreamResult:
     """What one stream produced: tidy rows, the accuracy matrix, the final model, timings."""
 
-    rows: list[dict]
+    rows: list[ResultRow]
     matrix: AccuracyMatrix
     learner: Learner
     timings: dict[str, float] = field(default_factory=dict)
@@ -140,13 +142,13 @@ class DaysScenario:
                 raise ConfigError("scenario.orders", f"permutations of the days {list(days)}", list(order))
         return list(self.orders)
 
-    def run_stream(self, experiences: list[Experience], setting: str, make_learner: Callable[[], Learner], order: str, meta: dict) -> StreamResult:
+    def run_stream(self, experiences: list[Experience], setting: str, make_learner: Callable[[], Learner], facts: StreamFacts) -> StreamResult:
         """Train and test one setting along one order of experiences."""
         by_day = {exp.day: exp for exp in experiences}
-        return self.run_orders(by_day, [tuple(exp.day for exp in experiences)], setting, make_learner, meta)[0]
+        return self.run_orders(by_day, [tuple(exp.day for exp in experiences)], setting, make_learner, facts)[0]
 
     def run_orders(
-        self, experiences: dict[int, Experience], orders: Sequence[tuple[int, ...]], setting: str, make_learner: Callable[[], Learner], meta: dict
+        self, experiences: dict[int, Experience], orders: Sequence[tuple[int, ...]], setting: str, make_learner: Callable[[], Learner], facts: StreamFacts
     ) -> list[StreamResult]:
         """Run one setting along several orders, sharing the work of common prefixes.
 
@@ -159,10 +161,11 @@ class DaysScenario:
                 source depends on the first day, so all orders given share their first day when
                 it is used).
             orders: day orders (tuples of day indices).
+            facts: the columns every row shares (subject, learner, classes, ...).
         """
         if setting not in SETTINGS:
             raise ConfigError("scenario.settings", f"one of {SETTINGS}", setting)
-        n_classes = int(meta["n_classes"])
+        n_classes = facts.n_classes
         children: dict[tuple[int, ...], list[int]] = {}
         for order in orders:
             for i in range(len(order)):
@@ -211,14 +214,15 @@ class DaysScenario:
         results = []
         for order in orders:
             order = tuple(order)
-            results.append(self._collect(order, evaluations, final[order], rule, setting, n_classes, meta, timings if not results else {}))
+            results.append(self._collect(order, evaluations, final[order], rule, setting, facts, timings if not results else {}))
         return results
 
-    def _collect(self, order, evaluations, learner, rule, setting, n_classes, meta, timings) -> StreamResult:
+    def _collect(self, order, evaluations, learner, rule, setting, facts: StreamFacts, timings) -> StreamResult:
         n = len(order)
         values = np.full((n, n), np.nan)
-        rows: list[dict] = []
+        rows: list[ResultRow] = []
         name = order_name(order)
+        hyperparameters = json.dumps(learner.hyperparameters(), sort_keys=True)
         position_of = {day: i for i, day in enumerate(order)}
         for step in range(n):
             node = evaluations[order[: step + 1]]
@@ -229,23 +233,11 @@ class DaysScenario:
                 position = position_of[day]
                 values[step, position] = np.mean([acc for _, acc, _ in per_rep])
                 for rep, acc, count in per_rep:
-                    rows.append(
-                        {
-                            **meta["row"],
-                            "order": name,
-                            "setting": setting,
-                            "update_rule": rule,
-                            "step": step,
-                            "trained_day": order[step],
-                            "day": day,
-                            "day_position": position,
-                            "test_repetition": rep,
-                            "accuracy": acc,
-                            "n_windows": count,
-                            "norm_source": meta["norm_source"],
-                        }
-                    )
-        return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / n_classes), learner, dict(timings))
+                    rows.append(facts.row(
+                        order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
+                        day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
+                    ))
+        return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 
     @staticmethod
     def _test(learner: Learner, exp: Experience, n_classes: int, timings: dict) -> list[tuple[int, float, int]]:

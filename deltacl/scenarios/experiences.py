@@ -11,17 +11,44 @@ Normalization statistics (SPEC §3.4) come from one of:
 * ``day``: the whole day, test repetitions included (the paper's offline choice);
 * ``frozen``: the first day of the order's calibration split, reused on every later day
   (no adaptation hidden in the preprocessing).
+
+The source is a :class:`NormSource`, checked once where the config is read
+(:func:`deltacl.scenarios.study.build_study`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import torch
 
 from deltacl.errors import ConfigError, DataFormatError
 from deltacl.signal.chain import WindowFeatures
 from deltacl.signal.normalize import NORM_SOURCES, MinMaxStats
+
+
+class NormSource(StrEnum):
+    """Where the min-max statistics of a day come from (its value is the config's and the rows' text).
+
+    >>> NormSource.parse("frozen") is NormSource.FROZEN, str(NormSource.DAY)
+    (True, 'day')
+    >>> NormSource.parse("weekly")
+    Traceback (most recent call last):
+    ...
+    deltacl.errors.ConfigError: preprocessing.normalization: expected one of ['calibration', 'day', 'frozen'], got 'weekly'
+    """
+
+    CALIBRATION = "calibration"
+    DAY = "day"
+    FROZEN = "frozen"
+
+    @classmethod
+    def parse(cls, value: object, key: str = "preprocessing.normalization") -> "NormSource":
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigError(key, f"one of {list(NORM_SOURCES)}", value) from None
 
 
 @dataclass(frozen=True)
@@ -42,7 +69,7 @@ class Experience:
     calibration: Split
     test: Split
     stats: MinMaxStats
-    norm_source: str
+    norm_source: NormSource
 
 
 @dataclass(frozen=True)
@@ -72,16 +99,17 @@ class DaySplits:
             mask |= of_class & torch.isin(windows.repetitions, chosen)
         return cls(windows, mask)
 
-    def stats(self, source: str) -> MinMaxStats:
-        """Min-max statistics of this day's calibration split or whole day."""
-        feats = self.windows.features
-        if source == "calibration":
+    def stats(self, source: NormSource | str = NormSource.CALIBRATION) -> MinMaxStats:
+        """Min-max statistics of this day's calibration split or whole day (``frozen`` is
+        another day's calibration statistics: see :func:`experiences_for_order`)."""
+        feats, source = self.windows.features, NormSource(source)
+        if source is NormSource.CALIBRATION:
             return MinMaxStats.fit(feats[self.calibration_mask], f"{self.windows.source} (calibration split)")
-        if source == "day":
+        if source is NormSource.DAY:
             return MinMaxStats.fit(feats, f"{self.windows.source} (whole day)")
-        raise ConfigError("preprocessing.normalization", f"one of {NORM_SOURCES}", source)
+        raise ValueError("DaySplits.stats: 'frozen' statistics belong to the order's first day (experiences_for_order)")
 
-    def experience(self, stats: MinMaxStats, norm_source: str) -> Experience:
+    def experience(self, stats: MinMaxStats, norm_source: NormSource) -> Experience:
         w = self.windows
         normalized = stats.apply(w.features)
         cal, test = self.calibration_mask, ~self.calibration_mask
@@ -95,11 +123,10 @@ class DaySplits:
         )
 
 
-def experiences_for_order(days: list[DaySplits], order: tuple[int, ...], norm_source: str) -> list[Experience]:
+def experiences_for_order(days: list[DaySplits], order: tuple[int, ...], norm_source: NormSource) -> list[Experience]:
     """The experiences of one day order (indices into ``days``), normalized as configured."""
-    if norm_source not in NORM_SOURCES:
-        raise ConfigError("preprocessing.normalization", f"one of {NORM_SOURCES}", norm_source)
-    if norm_source == "frozen":
-        frozen = days[order[0]].stats("calibration")
-        return [days[i].experience(frozen, norm_source) for i in order]
-    return [days[i].experience(days[i].stats(norm_source), norm_source) for i in order]
+    source = NormSource(norm_source)  # a plain "day" works too; the config's value was checked by build_study
+    if source is NormSource.FROZEN:
+        frozen = days[order[0]].stats(NormSource.CALIBRATION)
+        return [days[i].experience(frozen, source) for i in order]
+    return [days[i].experience(days[i].stats(source), source) for i in order]

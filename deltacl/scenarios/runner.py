@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -25,12 +24,12 @@ from deltacl.data.recording import Recording
 from deltacl.errors import DataFormatError
 from deltacl.learners.base import Learner
 from deltacl.learners.memory import check_memory
-from deltacl.loggers.tensorboard import TensorBoardLogger
-from deltacl.metrics import AccuracyMatrix
+from deltacl.loggers.base import Logger
+from deltacl.metrics.summary import summarize
 from deltacl.scenarios.days import DaysScenario, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
-from deltacl.scenarios.store import ResultStore, UnitKey
+from deltacl.scenarios.store import ResultRow, ResultStore, StreamFacts, UnitKey, order_groups
 from deltacl.signal.chain import SignalChain
 
 
@@ -44,6 +43,8 @@ class StudyConfig:
     """What a study needs besides its components."""
 
     learner_name: str
+    #: a :class:`~deltacl.scenarios.experiences.NormSource` value, as plain text (it goes into
+    #: rows and checkpoints); checked by :func:`~deltacl.scenarios.study.build_study`
     norm_source: str = "calibration"
     seed: int = 0
     progress: bool = True
@@ -52,29 +53,6 @@ class StudyConfig:
     #: the learner's configured constructor arguments it starts from
     selection: Any = None
     base_params: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class OrderGroup:
-    """Day orders that share their first day: one unit of work and one part file."""
-
-    name: str
-    orders: tuple[tuple[int, ...], ...]
-
-
-def order_groups(orders: list[tuple[int, ...]]) -> list[OrderGroup]:
-    """Group orders by first day (a single order keeps its own name, e.g. ``0-1-2``).
-
-    Orders of one group share the normalization of their first day (``frozen``) and their
-    prefixes, which :meth:`DaysScenario.run_orders` computes once.
-    """
-    by_first: dict[int, list[tuple[int, ...]]] = {}
-    for order in orders:
-        by_first.setdefault(order[0], []).append(tuple(order))
-    return [
-        OrderGroup(order_name(group[0]) if len(group) == 1 else f"first{first}", tuple(group))
-        for first, group in by_first.items()
-    ]
 
 
 def check_days_consistent(recordings: list[Recording]) -> None:
@@ -100,12 +78,14 @@ def run_study(
     scenario: DaysScenario,
     run_dir: str | Path,
     config: StudyConfig,
-    logger: TensorBoardLogger | None = None,
+    logger: Logger | None = None,
 ) -> dict:
     """Run every subject x order x setting; returns the summary (also in ``summary.json``).
 
     ``make_learner(**params)`` builds a fresh learner; with ``config.selection`` the params are
     the values selected on the first day of each order group (once per subject and first day).
+    Every source of randomness is a seeded component (the data, the learner's ``seed``): the
+    study sets no global random state.
     """
     run_dir = Path(run_dir)
     with RunFolderLock(run_dir):  # a second process in this folder refuses, naming this one's pid
@@ -117,7 +97,6 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
     for folder in ("checkpoints", "kpca", "selection", "timings"):
         remove_stale_temps(run_dir / folder)
     ckpt_dir = run_dir / "checkpoints"
-    torch.manual_seed(config.seed)
     subjects = dataset.subjects()
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
@@ -143,15 +122,8 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         }
         del recordings
         save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
-        meta = {
-            "n_classes": n_classes,
-            "norm_source": config.norm_source,
-            "row": {
-                "subject": subject, "learner": config.learner_name, "n_classes": n_classes, "filter_mode": chain.mode, "seed": config.seed,
-                # the RMS window and hop actually used (rounded to whole samples at this fs when configured)
-                **dict(zip(("window_ms", "hop_ms"), chain.effective_ms(signal_meta["fs"]))),
-            },
-        }
+        window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
+        facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)
         for group, setting in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}")
             experiences = {exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}
@@ -159,9 +131,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
             params = {}
             if config.selection is not None:
                 params, _ = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
-            factory = lambda: make_learner(**params)  # noqa: E731 - bound per group
-            meta["row"]["hyperparameters"] = json.dumps(factory().hyperparameters(), sort_keys=True)
-            results = scenario.run_orders(experiences, group.orders, setting, factory, meta)
+            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), facts)
             first, order = results[0], group.orders[0]
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
@@ -176,7 +146,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
     store.consolidate()
     rows = store.rows()
     hparams = hyperparameters_from_rows(rows)
-    summary = summarize(rows, config, chain, scenario, hparams, stored_timings(run_dir, store), time.perf_counter() - started)
+    summary = run_summary(rows, config, chain, scenario, hparams, stored_timings(run_dir, store), time.perf_counter() - started)
     summary["quarantined_parts"] = [str(path) for path, _ in store.quarantined]  # corrupt parts found and recomputed
     summary["selection"] = {"config": None if config.selection is None else config.selection.describe(), "chosen": selected_from_files(run_dir / "selection")}
     atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
@@ -263,17 +233,18 @@ def stored_timings(run_dir: Path, store: ResultStore) -> dict[str, dict[str, flo
     return dict(totals)
 
 
-def hyperparameters_from_rows(rows: list[dict]) -> dict:
+def hyperparameters_from_rows(rows: list[ResultRow]) -> dict:
     """The hyperparameters the rows were computed with (their ``hyperparameters`` column).
 
     One value per key when every stream used the same; with model selection (values per
     subject and first day) a key whose values differ maps to the sorted list of its values.
 
-    >>> hyperparameters_from_rows([{"hyperparameters": '{"lam": 1.0, "seed": 0}'}, {"hyperparameters": '{"lam": 0.1, "seed": 0}'}])
+    >>> from types import SimpleNamespace as Row
+    >>> hyperparameters_from_rows([Row(hyperparameters='{"lam": 1.0, "seed": 0}'), Row(hyperparameters='{"lam": 0.1, "seed": 0}')])
     {'lam': [0.1, 1.0], 'seed': 0}
     """
     values: dict[str, set] = defaultdict(set)
-    for text in {row["hyperparameters"] for row in rows}:
+    for text in {row.hyperparameters for row in rows}:
         for key, value in json.loads(text).items():
             values[key].add(json.dumps(value, sort_keys=True))
     out = {}
@@ -339,56 +310,8 @@ def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, 
     atomic_torch_save({"features": torch.cat(xs), "labels": torch.cat(ys), "days": torch.cat(ds), "norm_source": norm_source, "class_names": list(class_names)}, path)
 
 
-def matrices_from_rows(rows: list[dict]) -> dict[tuple[str, str, str, str], AccuracyMatrix]:
-    """Accuracy matrix of each (subject, order, setting, learner) from tidy rows."""
-    cells: dict[tuple, dict[tuple[int, int], list[float]]] = defaultdict(lambda: defaultdict(list))
-    n_classes: dict[tuple, int] = {}
-    for row in rows:
-        key = (row["subject"], row["order"], row["setting"], row["learner"])
-        cells[key][(int(row["step"]), int(row["day_position"]))].append(float(row["accuracy"]))
-        n_classes[key] = int(row["n_classes"])
-    out = {}
-    for key, grid in cells.items():
-        t = 1 + max(i for i, _ in grid)
-        values = np.full((t, t), np.nan)  # cells a "summary" evaluation did not test
-        for (i, j), accs in grid.items():
-            values[i, j] = float(np.mean(accs))
-        out[key] = AccuracyMatrix.from_array(values, chance=1.0 / n_classes[key])
-    return out
-
-
-def ragged_mean(series: list[np.ndarray]) -> tuple[list[float], list[float], list[int]]:
-    """Mean, std and count at each position over series of different lengths.
-
-    Subjects may have different numbers of days: position ``i`` (the i-th day of an order)
-    averages the streams that have an i-th day.
-
-    >>> ragged_mean([np.array([1.0, 0.5]), np.array([0.5, 0.5, 0.25])])
-    ([0.75, 0.5, 0.25], [0.25, 0.0, 0.0], [2, 2, 1])
-    """
-    n = max(len(s) for s in series)
-    columns = [[float(s[i]) for s in series if len(s) > i] for i in range(n)]
-    return [float(np.mean(c)) for c in columns], [float(np.std(c)) for c in columns], [len(c) for c in columns]
-
-
-def summarize(rows: list[dict], config: StudyConfig, chain: SignalChain, scenario: DaysScenario, hparams: dict, timings: dict, elapsed: float) -> dict:
-    """Per setting: per-day accuracy (mean over streams), ACC, BWT, FWT; plus the run facts."""
-    matrices = matrices_from_rows(rows)
-    settings: dict[str, dict] = {}
-    for setting in scenario.settings:
-        chosen = [m for (s, o, st, l), m in matrices.items() if st == setting]
-        if not chosen:
-            continue
-        per_day, per_day_std, per_day_streams = ragged_mean([m.per_day for m in chosen])
-        settings[setting] = {
-            "per_day": per_day,
-            "per_day_std": per_day_std,
-            "per_day_streams": per_day_streams,
-            "average_accuracy": float(np.mean([m.average_accuracy for m in chosen])),
-            "backward_transfer": float(np.mean([m.backward_transfer for m in chosen])),
-            "forward_transfer": float(np.mean([m.forward_transfer for m in chosen])),
-            "streams": len(chosen),
-        }
+def run_summary(rows: list[ResultRow], config: StudyConfig, chain: SignalChain, scenario: DaysScenario, hparams: dict, timings: dict, elapsed: float) -> dict:
+    """The metrics of every setting (:func:`deltacl.metrics.summarize`) with the run's facts."""
     return {
         "learner": config.learner_name,
         "hyperparameters": hparams,
@@ -397,7 +320,7 @@ def summarize(rows: list[dict], config: StudyConfig, chain: SignalChain, scenari
         "calibration_repetitions": scenario.calibration_repetitions,
         "test_split": f"repetitions after the first {scenario.calibration_repetitions} of each class, identical for every setting",
         "seed": config.seed,
-        "settings": settings,
+        "settings": summarize(rows, scenario.settings),
         "timings": {k: dict(v) for k, v in timings.items()},
         "elapsed_s": elapsed,
         "rows": len(rows),

@@ -17,14 +17,13 @@ Example:
     >>> key = UnitKey("P01", "0-1", "incremental", "rlsc")
     >>> store.done(key)
     False
-    >>> row = {"subject": "P01", "order": "0-1", "setting": "incremental", "learner": "rlsc", "update_rule": "exact",
-    ...        "step": 1, "trained_day": 1, "day": 0, "day_position": 0, "test_repetition": 2, "accuracy": 0.9,
-    ...        "n_windows": 37, "n_classes": 7, "norm_source": "calibration", "filter_mode": "zero_phase", "window_ms": 200.0,
-    ...        "hop_ms": 50.0, "seed": 0,
-    ...        "hyperparameters": "{}"}
+    >>> facts = StreamFacts("P01", "rlsc", n_classes=7, norm_source="calibration", filter_mode="zero_phase",
+    ...                     window_ms=200.0, hop_ms=50.0, seed=0)
+    >>> row = facts.row(order="0-1", setting="incremental", update_rule="exact", step=1, trained_day=1, day=0,
+    ...                 day_position=0, test_repetition=2, accuracy=0.9, n_windows=37, hyperparameters="{}")
     >>> store.write(key, [row])
-    >>> store.done(key), len(store.rows())
-    (True, 1)
+    >>> store.done(key), store.rows() == [row]
+    (True, True)
     >>> _ = (store.parts / key.filename()).write_text("subject,order\\nP01,0-")  # damaged by hand
     >>> import warnings
     >>> with warnings.catch_warnings(record=True) as caught:
@@ -42,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -50,31 +49,135 @@ from urllib.parse import quote
 from deltacl.errors import DataFormatError
 from deltacl.scenarios.run_folder import atomic_write_text, ensure_folder, remove_stale_temps
 
-__all__ = ["COLUMNS", "ResultStore", "UnitKey", "atomic_write_text", "check_rows", "rows_to_csv"]
+__all__ = [
+    "COLUMNS", "OrderGroup", "ResultRow", "ResultStore", "StreamFacts", "UnitKey",
+    "atomic_write_text", "check_rows", "order_groups", "rows_to_csv", "unit_names",
+]
 
-#: Columns of results.csv, in order (one row per subject, order, setting, learner,
-#: trained-through step, evaluated day and test repetition).
-COLUMNS = (
-    "subject",
-    "order",
-    "setting",
-    "learner",
-    "update_rule",
-    "step",
-    "trained_day",
-    "day",
-    "day_position",
-    "test_repetition",
-    "accuracy",
-    "n_windows",
-    "n_classes",
-    "norm_source",
-    "filter_mode",
-    "window_ms",
-    "hop_ms",
-    "seed",
-    "hyperparameters",
-)
+
+@dataclass(frozen=True)
+class ResultRow:
+    """One row of ``results.csv``: one subject, order, setting, learner, trained-through step,
+    evaluated day and test repetition. The field order is the column order (:data:`COLUMNS`).
+
+    >>> row = ResultRow.from_csv_dict({"subject": "P01", "order": "0-1", "setting": "batch", "learner": "rlsc",
+    ...     "update_rule": "none", "step": "1", "trained_day": "1", "day": "0", "day_position": "0",
+    ...     "test_repetition": "2", "accuracy": "0.9", "n_windows": "37", "n_classes": "7",
+    ...     "norm_source": "calibration", "filter_mode": "zero_phase", "window_ms": "200.0", "hop_ms": "50.0",
+    ...     "seed": "0", "hyperparameters": "{}"})
+    >>> row.step, row.accuracy, list(row.to_csv_dict())[:3]
+    (1, 0.9, ['subject', 'order', 'setting'])
+    """
+
+    subject: str
+    order: str
+    setting: str
+    learner: str
+    update_rule: str
+    step: int
+    trained_day: int
+    day: int
+    day_position: int
+    test_repetition: int
+    accuracy: float
+    n_windows: int
+    n_classes: int
+    norm_source: str
+    filter_mode: str
+    window_ms: float
+    hop_ms: float
+    seed: int
+    hyperparameters: str
+
+    def to_csv_dict(self) -> dict[str, object]:
+        """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
+        return {name: getattr(self, name) for name in COLUMNS}
+
+    @classmethod
+    def from_csv_dict(cls, row: dict[str, str]) -> "ResultRow":
+        """A text row (as :func:`check_rows` returns it) parsed into its types."""
+        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls)})
+
+
+_PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
+
+#: Columns of results.csv, in order.
+COLUMNS = tuple(f.name for f in fields(ResultRow))
+
+
+@dataclass(frozen=True)
+class StreamFacts:
+    """What every row of one subject's streams shares (the run's facts, not a result).
+
+    ``window_ms`` / ``hop_ms`` are the RMS window and hop actually used (rounded to whole
+    samples at the recording's rate when configured).
+    """
+
+    subject: str
+    learner: str
+    n_classes: int
+    norm_source: str
+    filter_mode: str
+    window_ms: float
+    hop_ms: float
+    seed: int
+
+    def row(self, *, order: str, setting: str, update_rule: str, step: int, trained_day: int, day: int,
+            day_position: int, test_repetition: int, accuracy: float, n_windows: int, hyperparameters: str) -> ResultRow:
+        """The one place a result row is made: these facts plus one test repetition's result
+        (``hyperparameters``: the constructor values of the learner that made it, sorted JSON)."""
+        return ResultRow(
+            subject=self.subject, order=order, setting=setting, learner=self.learner, update_rule=update_rule,
+            step=step, trained_day=trained_day, day=day, day_position=day_position, test_repetition=test_repetition,
+            accuracy=accuracy, n_windows=n_windows, n_classes=self.n_classes, norm_source=self.norm_source,
+            filter_mode=self.filter_mode, window_ms=self.window_ms, hop_ms=self.hop_ms, seed=self.seed,
+            hyperparameters=hyperparameters,
+        )
+
+
+@dataclass(frozen=True)
+class OrderGroup:
+    """Day orders that share their first day: one unit of work and one part file.
+
+    A group of one order keeps that order's name (``0-1-2``), a larger one is named after its
+    first day (:meth:`first_day_name`); :func:`unit_names` maps a row's order back to both.
+    """
+
+    name: str
+    orders: tuple[tuple[int, ...], ...]
+
+    @staticmethod
+    def first_day_name(first: int) -> str:
+        """``3 -> "first3"``."""
+        return f"first{first}"
+
+
+def order_groups(orders: list[tuple[int, ...]]) -> list[OrderGroup]:
+    """Group orders by first day (a single order keeps its own name, e.g. ``0-1-2``).
+
+    Orders of one group share the normalization of their first day (``frozen``) and their
+    prefixes, which :meth:`DaysScenario.run_orders` computes once.
+
+    >>> [g.name for g in order_groups([(0, 1, 2), (0, 2, 1), (1, 0, 2)])]
+    ['first0', '1-0-2']
+    """
+    by_first: dict[int, list[tuple[int, ...]]] = {}
+    for order in orders:
+        by_first.setdefault(order[0], []).append(tuple(order))
+    return [
+        OrderGroup("-".join(map(str, group[0])) if len(group) == 1 else OrderGroup.first_day_name(first), tuple(group))
+        for first, group in by_first.items()
+    ]
+
+
+def unit_names(order: str) -> tuple[str, str]:
+    """The group names a row of ``order`` (e.g. ``"2-0-1"``) may be stored under: the order's
+    own (a group of one) or its first day's.
+
+    >>> unit_names("2-0-1")
+    ('2-0-1', 'first2')
+    """
+    return order, OrderGroup.first_day_name(int(order.split("-")[0]))
 
 
 @dataclass(frozen=True)
@@ -102,12 +205,14 @@ def escape_id(raw: str) -> str:
     return quote(raw, safe="").replace("_", "%5F")
 
 
-def rows_to_csv(rows: Iterable[dict], columns: tuple[str, ...] = COLUMNS) -> str:
+def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
+    """``results.csv`` text: the header, then each row (a :class:`ResultRow`, or a checked text
+    row of :func:`check_rows`, written back unchanged)."""
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(columns), extrasaction="raise", lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="raise", lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow(row)
+        writer.writerow(row.to_csv_dict() if isinstance(row, ResultRow) else row)
     return buf.getvalue()
 
 
@@ -171,11 +276,8 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
 
 def _units_of(row: dict[str, str]) -> tuple[str, str]:
     """Part file names a row may live in: its order's own, or its first day's group (``first<d>``)."""
-    first = row["order"].split("-")[0]
-    return (
-        UnitKey(row["subject"], row["order"], row["setting"], row["learner"]).filename(),
-        UnitKey(row["subject"], f"first{first}", row["setting"], row["learner"]).filename(),
-    )
+    own, group = unit_names(row["order"])
+    return UnitKey(row["subject"], own, row["setting"], row["learner"]).filename(), UnitKey(row["subject"], group, row["setting"], row["learner"]).filename()
 
 
 class ResultStore:
@@ -211,11 +313,14 @@ class ResultStore:
     def done(self, key: UnitKey) -> bool:
         return (self.parts / key.filename()).is_file()
 
-    def write(self, key: UnitKey, rows: list[dict]) -> None:
+    def write(self, key: UnitKey, rows: list[ResultRow]) -> None:
         atomic_write_text(self.parts / key.filename(), rows_to_csv(rows))
 
-    def rows(self) -> list[dict[str, str]]:
-        """Rows of every part, checked (a part damaged since the store opened is refused)."""
+    def rows(self) -> list[ResultRow]:
+        """Rows of every part, checked and typed (a part damaged since the store opened is refused)."""
+        return [ResultRow.from_csv_dict(row) for row in self._checked_rows()]
+
+    def _checked_rows(self) -> list[dict[str, str]]:
         out: list[dict[str, str]] = []
         for part in sorted(self.parts.glob("*.csv")):
             out.extend(check_rows(part, part.name))
@@ -228,7 +333,7 @@ class ResultStore:
         replaced, never appended to.
         """
         path = self.run_dir / "results.csv"
-        rows = self.rows()
+        rows = self._checked_rows()  # the parts' text as written: results.csv keeps their exact values
         if path.is_file():
             try:
                 check_rows(path)

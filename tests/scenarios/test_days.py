@@ -15,6 +15,7 @@ from deltacl.learners import RFRLSC, RLSC
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
 from deltacl.scenarios.runner import StudyConfig, run_study
+from deltacl.scenarios.store import StreamFacts
 from deltacl.signal.chain import SignalChain
 
 N_DAYS, N_CLASSES, N_REPS = 3, 3, 4
@@ -159,10 +160,10 @@ def test_prefix_tree_equals_running_every_order_from_scratch(setting, evaluate):
     orders = [o for o in DaysScenario(orders="all").orders_for(4) if o[0] == 1]
     by_day = {e.day: e for e in experiences_for_order(days, orders[0], "frozen")}
     scenario = DaysScenario(evaluate=evaluate)
-    meta = {"n_classes": N_CLASSES, "norm_source": "frozen", "row": {"subject": "S1"}}
-    shared = scenario.run_orders(by_day, orders, setting, make, meta)
+    facts = StreamFacts("S1", "rlsc", N_CLASSES, "frozen", CHAIN.mode, 200.0, 50.0, seed=0)
+    shared = scenario.run_orders(by_day, orders, setting, make, facts)
     for order, result in zip(orders, shared):
-        alone = scenario.run_orders(by_day, [order], setting, make, meta)[0]
+        alone = scenario.run_orders(by_day, [order], setting, make, facts)[0]
         assert result.rows == alone.rows
         assert torch.equal(result.learner.weights, alone.learner.weights)
         assert np.allclose(result.matrix.values, alone.matrix.values, equal_nan=True)
