@@ -1,12 +1,40 @@
-"""Shared fixtures: small in-memory recordings shaped like DELTA."""
+"""Shared fixtures: small in-memory recordings shaped like DELTA, and composed configs."""
 
 from __future__ import annotations
+
+from typing import Callable, Sequence
 
 import numpy as np
 import pytest
 import torch
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
+from omegaconf import DictConfig
 
+from deltacl.app import config_dir
 from deltacl.data.recording import Recording
+
+#: A tiny synthetic study: 3 days, 4 repetitions of 0.5 s at 1 kHz, so a run takes seconds.
+TINY = (
+    "dataset.fs=1000.0",
+    "dataset.repetition_s=0.5",
+    "dataset.n_repetitions=4",
+    "dataset.n_days=3",
+    "preprocessing.chain.band_high=450.0",
+    "learner.n_features=64",
+)
+
+
+def compose_config(overrides: Sequence[str] = ()) -> DictConfig:
+    """``conf/config.yaml`` composed with ``overrides`` (as on the command line)."""
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.fixture
+def compose() -> Callable[[Sequence[str]], DictConfig]:
+    """``compose(["+scenario=days", *TINY])`` -> the composed config (:func:`compose_config`)."""
+    return compose_config
 
 
 def make_recording(

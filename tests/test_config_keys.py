@@ -7,10 +7,10 @@ import re
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from deltacl.app import available, config_dir
+from conftest import compose_config
+from deltacl.app import available
 
 ROOT = Path(__file__).resolve().parents[1]
 #: module constants that f-string keys start with (``{KEY}.mode`` in the signal chain, ...)
@@ -42,9 +42,9 @@ def config_paths() -> set[str]:
     overrides += [["+scenario=days", f"dataset={d}"] for d in available("dataset")]
     overrides += [["+scenario=days", f"learner={name}"] for name in available("learner")]
     overrides += [["+scenario=days", f"selection={s}"] for s in available("selection")]
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        for extra in overrides:
-            walk(compose(config_name="config", overrides=extra), "")
+    overrides += [[f"+experiment={e}"] for e in available("experiment")]
+    for extra in overrides:
+        walk(compose_config(extra), "")
     return paths
 
 

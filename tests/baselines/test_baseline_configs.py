@@ -5,20 +5,17 @@ from __future__ import annotations
 import inspect
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from deltacl.app import config_dir
 from deltacl.learners import registry
 
 BASELINES = ["knn", "lda", "mlp", "random_forest", "rf_svm"]
 
 
 @pytest.mark.parametrize("name", BASELINES)
-def test_yaml_sets_every_constructor_argument_to_its_default(name):
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[f"learner={name}"])
+def test_yaml_sets_every_constructor_argument_to_its_default(name, compose):
+    cfg = compose([f"learner={name}"])
     values = OmegaConf.to_container(cfg.learner, resolve=True)
     cls = registry()[name]
     assert values.pop("_target_") == f"{cls.__module__}.{cls.__qualname__}"

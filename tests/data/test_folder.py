@@ -138,14 +138,10 @@ def test_full_study_runs_on_a_folder(tmp_path):
     assert len(incremental) == 3 and min(incremental) > 0.9  # the classes are easy to tell apart
 
 
-def test_config_composes_and_requires_root():
-    from hydra import compose, initialize_config_dir
+def test_config_composes_and_requires_root(compose):
     from hydra.utils import instantiate
 
-    from deltacl.app import config_dir
-
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["dataset=folder", "dataset.root=/some/where", "dataset.fs=1000"])
+    cfg = compose(["dataset=folder", "dataset.root=/some/where", "dataset.fs=1000"])
     ds = instantiate(cfg.dataset)
     assert isinstance(ds, FolderDataset) and ds.root == Path("/some/where") and ds.fs == 1000.0
     assert cfg.dataset.powerline is None and cfg.dataset.subjects is None

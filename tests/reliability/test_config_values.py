@@ -18,7 +18,7 @@ from deltacl.learners import registry
 from deltacl.learners.memory import check_memory
 from deltacl.reliability_runs import CLEAN, cases, construct_refused, hyperparameter_cases, numeric_hyperparameters, run_case
 from deltacl.scenarios.days import DaysScenario
-from deltacl.scenarios.runner import ragged_mean
+from deltacl.metrics.summary import ragged_mean
 
 FAMILIES = ("Duplicate / empty orders", "Non-finite hyperparameters", "Export settings", "Learner memory")
 CASES = [c for c in cases() if c.family in FAMILIES]

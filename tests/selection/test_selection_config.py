@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from deltacl.app import config_dir
+from conftest import compose_config
 from deltacl.errors import ConfigError
 from deltacl.learners import RFRLSC, RLSC, registry
 from deltacl.selection import ModelSelection, grid_size
@@ -16,17 +15,15 @@ from test_selection_rlsc_fast import toy
 
 
 def selection(name: str) -> ModelSelection:
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[f"selection={name}"])
+    cfg = compose_config([f"selection={name}"])
     assert cfg.selection.name == name
     sel = instantiate(cfg.selection)
     assert isinstance(sel, ModelSelection) and sel.name == name
     return sel
 
 
-def test_none_stays_a_plain_name():
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["selection=none"])
+def test_none_stays_a_plain_name(compose):
+    cfg = compose(["selection=none"])
     assert dict(cfg.selection) == {"name": "none"}
 
 
