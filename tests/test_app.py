@@ -9,54 +9,42 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from deltacl.app import available, config_dir
+from conftest import TINY
+from deltacl.app import available
 from deltacl.learners import registry
 
-# A tiny synthetic dataset: 3 days, 4 repetitions of 0.5 s at 1 kHz, so a run takes seconds.
-TINY = [
-    "dataset.fs=1000.0",
-    "dataset.repetition_s=0.5",
-    "dataset.n_repetitions=4",
-    "dataset.n_days=3",
-    "preprocessing.chain.band_high=450.0",
-    "learner.n_features=64",
-]
 
-
-def compose_cfg(overrides: list[str]):
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
-
-
-def test_scenario_is_not_in_the_defaults():
-    assert "scenario" not in compose_cfg([])
-    assert compose_cfg(["+scenario=days"]).scenario._target_.endswith("DaysScenario")
+def test_scenario_is_not_in_the_defaults(compose):
+    assert "scenario" not in compose([])
+    assert compose(["+scenario=days"]).scenario._target_.endswith("DaysScenario")
 
 
 @pytest.mark.parametrize("learner", available("learner"))
-def test_every_learner_config_instantiates_a_registered_learner(learner):
-    model = instantiate(compose_cfg([f"learner={learner}"]).learner)
+def test_every_learner_config_instantiates_a_registered_learner(learner, compose):
+    model = instantiate(compose([f"learner={learner}"]).learner)
     assert registry()[model.name] is type(model)
 
 
 @pytest.mark.parametrize("preprocessing", available("preprocessing"))
-def test_every_preprocessing_config_instantiates(preprocessing):
-    cfg = compose_cfg([f"preprocessing={preprocessing}"])
+def test_every_preprocessing_config_instantiates(preprocessing, compose):
+    cfg = compose([f"preprocessing={preprocessing}"])
     chain = instantiate(cfg.preprocessing.chain)
     assert chain.mode in ("zero_phase", "causal") and cfg.preprocessing.normalization == "calibration"
 
 
 @pytest.mark.parametrize("scenario", available("scenario"))
-def test_every_scenario_config_instantiates(scenario):
-    instantiate(compose_cfg([f"+scenario={scenario}"]).scenario)
+def test_every_scenario_config_instantiates(scenario, compose):
+    from deltacl.scenarios.days import DaysScenario
+
+    built = instantiate(compose([f"+scenario={scenario}"]).scenario)
+    assert isinstance(built, DaysScenario) and built.settings and built.calibration_repetitions >= 1
 
 
-def test_dataset_configs_compose(tmp_path):
+def test_dataset_configs_compose(tmp_path, compose):
     assert set(available("dataset")) >= {"synthetic", "delta"}
-    ds = instantiate(compose_cfg(["dataset=delta", f"dataset.root={tmp_path}"]).dataset)
+    ds = instantiate(compose(["dataset=delta", f"dataset.root={tmp_path}"]).dataset)
     assert ds.root == tmp_path and ds.fs == 2000.0
 
 
@@ -85,6 +73,11 @@ def test_bad_learner_value_fails_clearly(tmp_path):
     result = cli(["+scenario=days", "learner.lam=-1", *TINY[:-1]], tmp_path)
     assert result.returncode == 2 and "learner.lam: expected a finite number > 0" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_missing_required_value_names_the_key(tmp_path):
+    result = cli(["+experiment=paper"], tmp_path)
+    assert result.returncode == 2 and "dataset.root" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_tiny_run_leaves_every_artifact(tmp_path):

@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deltacl.app import config_dir, run
+from deltacl.app import run
 
 
 @pytest.mark.slow
-def test_default_run_incremental_beats_batch_on_later_days(tmp_path, capsys):
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["+scenario=days", "progress=false"])
-    summary = run(cfg, tmp_path)
+def test_default_run_incremental_beats_batch_on_later_days(tmp_path, capsys, compose):
+    summary = run(compose(["+scenario=days", "progress=false"]), tmp_path)
     batch = np.array(summary["settings"]["batch"]["per_day"])
     incremental = np.array(summary["settings"]["incremental"]["per_day"])
     assert len(batch) == len(incremental) == 6

@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from deltacl.scenarios.store import check_rows
+
 ARGS = [
     "+scenario=days",
     "scenario.orders=all",  # 3 days -> 6 orders in 3 groups (first day) x 3 settings = 9 units
@@ -52,7 +54,10 @@ def test_sigkill_then_rerun_gives_exactly_the_uninterrupted_rows(tmp_path):
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
             kills += 1
-        assert not list((killed_dir / "parts").glob("*.csv.tmp"))  # never a visible half-written part
+        # never a visible half-written part: a killed writer leaves at most its ``.<name>.<pid>.tmp``
+        # (hidden, never read as a part), and every visible part is complete
+        for part in (killed_dir / "parts").glob("*.csv"):
+            check_rows(part, part.name)
     assert kills >= 1
     assert not (killed_dir / "results.csv").exists() or len((killed_dir / "results.csv").read_text().splitlines()) <= len(reference)
     run(killed_dir, cache)
