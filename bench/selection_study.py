@@ -34,10 +34,12 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from deltacl.app import base_params, config_dir
+from deltacl.app import config_dir
 from deltacl.learners import registry
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
+from deltacl.scenarios.store import StreamFacts
+from deltacl.scenarios.study import base_params
 from deltacl.selection.search import TIE_BREAKS, choose
 from deltacl.selection.folds import FOLD_RULES
 
@@ -71,8 +73,8 @@ def day_orders(n_days: int) -> list[tuple[int, ...]]:
 def later_day_accuracy(experiences, orders, setting, factory, n_classes) -> list[float]:
     """Mean diagonal accuracy over positions >= 1, one value per order."""
     scenario = DaysScenario(orders=[list(o) for o in orders], settings=[setting], evaluate="summary")
-    meta = {"n_classes": n_classes, "norm_source": "-", "row": {}}
-    return [float(np.mean(r.matrix.per_day[1:])) for r in scenario.run_orders(experiences, orders, setting, factory, meta)]
+    facts = StreamFacts("-", "-", n_classes, "-", "-", 0.0, 0.0, 0)  # only the matrices are used
+    return [float(np.mean(r.matrix.per_day[1:])) for r in scenario.run_orders(experiences, orders, setting, factory, facts)]
 
 
 def study(data: str, learners: list[str], selection: str) -> list[dict]:

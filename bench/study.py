@@ -19,68 +19,64 @@ import time
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
 
-from deltacl.app import base_params, config_dir
-from deltacl.data.synthetic import SyntheticDelta
-from deltacl.scenarios.days import DaysScenario, order_name
+from deltacl.app import config_dir
+from deltacl.scenarios.store import ResultRow, StreamFacts
+from deltacl.scenarios.study import Study, build_study
+from deltacl.scenarios.days import order_name
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
-from deltacl.scenarios.runner import StudyConfig, run_study
-from deltacl.signal.chain import SignalChain
 
 LEARNERS = ("rlsc", "rf_rlsc")
 TARGET_S = 300.0
 
 
-def configs(selection: str):
+def studies(selection: str, cache: Path, n_days: int = 6, settings=("batch", "incremental")) -> dict[str, Study]:
+    """One :class:`Study` per learner: every day order, ``scenario.evaluate=summary``, as
+    ``python -m deltacl`` runs it (no checkpoints, no logger)."""
+    overrides = [
+        "+scenario=days", "scenario.orders=all", f"scenario.settings=[{','.join(settings)}]", "scenario.evaluate=summary",
+        f"selection={selection}", f"dataset.cache_dir={cache}", f"dataset.n_days={n_days}",
+        "checkpoints=false", "progress=false", "logger=none",
+    ]
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        return {name: compose(config_name="config", overrides=[f"learner={name}", f"selection={selection}"]) for name in LEARNERS}
+        return {name: build_study(compose(config_name="config", overrides=[*overrides, f"learner={name}"])) for name in LEARNERS}
 
 
-def tree_study(dataset, cfgs, run_root: Path, settings=("batch", "incremental")) -> float:
-    """Both learners through :func:`run_study` (prefix tree, one selection per first day)."""
+def tree_study(built: dict[str, Study], run_root: Path) -> float:
+    """Both learners through :meth:`Study.run` (prefix tree, one selection per first day)."""
     start = time.perf_counter()
-    for name, cfg in cfgs.items():
-        run_study(
-            dataset,
-            SignalChain(),
-            lambda cfg=cfg, **params: instantiate(cfg.learner, **params),
-            DaysScenario(orders="all", settings=list(settings), evaluate="summary"),
-            run_root / name,
-            StudyConfig(learner_name=name, progress=False, checkpoints=False, selection=instantiate(cfg.selection), base_params=base_params(cfg.learner)),
-        )
+    for name, study in built.items():
+        study.run(run_root / name, verbose=False)
     return time.perf_counter() - start
 
 
-def naive_study(dataset, cfgs, settings=("batch", "incremental")) -> tuple[float, dict[str, list[dict]]]:
+def naive_study(built: dict[str, Study]) -> tuple[float, dict[str, list[ResultRow]]]:
     """Every order from scratch, selection repeated per order; returns time and rows by learner."""
     start = time.perf_counter()
-    chain = SignalChain()
-    rows: dict[str, list[dict]] = {}
-    for name, cfg in cfgs.items():
-        selection, base = instantiate(cfg.selection), base_params(cfg.learner)
+    rows: dict[str, list[ResultRow]] = {}
+    for name, study in built.items():
+        dataset, chain, scenario = study.make_dataset(), study.chain, study.scenario
         for subject in dataset.subjects():
             recordings = dataset.load_subject(subject)
-            days = [DaySplits.from_windows(chain.features(r), 2, r.n_classes) for r in recordings]
-            scenario = DaysScenario(orders="all", settings=list(settings), evaluate="summary")
+            days = [DaySplits.from_windows(chain.features(r), scenario.calibration_repetitions, r.n_classes) for r in recordings]
+            facts = StreamFacts(subject, name, recordings[0].n_classes, str(study.norm_source), chain.mode, 0.0, 0.0, study.seed)
             for order in scenario.orders_for(len(days)):
-                experiences = experiences_for_order(days, order, "calibration")
+                experiences = experiences_for_order(days, order, study.norm_source)
                 cal = experiences[0].calibration
-                chosen = selection.select(name, base, cal.x, cal.y, cal.repetitions).chosen
-                meta = {"n_classes": recordings[0].n_classes, "norm_source": "calibration", "row": {"subject": subject, "learner": name}}
-                for setting in settings:
-                    result = scenario.run_stream(experiences, setting, lambda: instantiate(cfg.learner, **chosen), order_name(order), meta)
+                chosen = study.selection.select(name, study.base_params, cal.x, cal.y, cal.repetitions).chosen
+                for setting in scenario.settings:
+                    result = scenario.run_stream(experiences, setting, lambda: study.make_learner(**chosen), facts)
                     rows.setdefault(name, []).extend(result.rows)
     return time.perf_counter() - start, rows
 
 
-def same_rows(run_root: Path, naive_rows: dict[str, list[dict]]) -> bool:
+def same_rows(run_root: Path, naive_rows: dict[str, list[ResultRow]]) -> bool:
     import csv
 
     for name, rows in naive_rows.items():
         with open(run_root / name / "results.csv") as f:
             stored = {(r["order"], r["setting"], r["step"], r["day"], r["test_repetition"]): float(r["accuracy"]) for r in csv.DictReader(f)}
-        naive = {(r["order"], r["setting"], str(r["step"]), str(r["day"]), str(r["test_repetition"])): r["accuracy"] for r in rows}
+        naive = {(r.order, r.setting, str(r.step), str(r.day), str(r.test_repetition)): r.accuracy for r in rows}
         if stored != naive:
             return False
     return True
@@ -91,19 +87,19 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     lines = [f"{'case':58s} {'time':>10s} {'target':>10s} {'result':>8s}"]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        reduced = SyntheticDelta(cache_dir=tmp / "cache", n_days=4)
-        fast = configs("fast")
-        t_tree = tree_study(reduced, fast, tmp / "reduced")
-        t_naive, naive_rows = naive_study(reduced, fast)
+        fast = studies("fast", tmp / "cache", n_days=4)
+        t_tree = tree_study(fast, tmp / "reduced")
+        t_naive, naive_rows = naive_study(fast)
         equal = same_rows(tmp / "reduced", naive_rows)
         passed &= equal
         lines.append(f"{'reduced (4 days, 24 orders, fast): prefix tree':58s} {t_tree:>9.1f}s {'':>10s} {'':>8s}")
         lines.append(f"{'reduced: naive loop (every order, selection per order)':58s} {t_naive:>9.1f}s {'':>10s} {'':>8s}")
         lines.append(f"{'reduced: naive / tree':58s} {t_naive / t_tree:>9.1f}x {'':>10s} {'same rows' if equal else 'DIFFERENT':>8s}")
         if not quick:
-            full = SyntheticDelta(cache_dir=tmp / "cache")
+            paper = studies("paper", tmp / "cache")
+            full = paper["rlsc"].make_dataset()
             full.load_subject(full.subjects()[0])  # generate outside the timing
-            t_full = tree_study(full, configs("paper"), tmp / "full")
+            t_full = tree_study(paper, tmp / "full")
             ok = t_full <= TARGET_S
             passed &= ok
             lines.append(f"{'full (6 days, 720 orders, paper): rlsc + rf_rlsc':58s} {t_full:>9.1f}s {TARGET_S:>9.0f}s {'PASS' if ok else 'FAIL':>8s}")
