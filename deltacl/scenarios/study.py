@@ -58,7 +58,8 @@ class ExportSettings:
 
     @classmethod
     def from_config(cls, node: DictConfig) -> "ExportSettings":
-        return cls(bool(node.enabled), str(node.setting), int(node.n_vote), str(node.dtype), float(node.get("fault_limit", 1.0e5)), node.get("safe_gesture", 0))
+        """The values as configured (not coerced: :func:`build_study` checks them when enabled)."""
+        return cls(bool(node.enabled), node.setting, node.n_vote, node.dtype, node.get("fault_limit"), node.get("safe_gesture"))
 
 
 @dataclass(frozen=True)
