@@ -41,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, make_dataclass
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -50,7 +50,7 @@ from deltacl.errors import DataFormatError
 from deltacl.scenarios.run_folder import atomic_write_text, ensure_folder, remove_stale_temps
 
 __all__ = [
-    "COLUMNS", "OrderGroup", "ResultRow", "ResultStore", "StreamFacts", "UnitKey",
+    "COLUMNS", "FACT_COLUMNS", "OrderGroup", "ResultRow", "ResultStore", "StreamFacts", "UnitKey",
     "atomic_write_text", "check_rows", "order_groups", "rows_to_csv", "unit_names",
 ]
 
@@ -105,34 +105,20 @@ _PARSE = {"str": str, "int": int, "float": float}  # field annotations are strin
 COLUMNS = tuple(f.name for f in fields(ResultRow))
 
 
-@dataclass(frozen=True)
-class StreamFacts:
-    """What every row of one subject's streams shares (the run's facts, not a result).
+#: The columns every row of one subject's streams shares (the run's facts, not a result).
+FACT_COLUMNS = ("subject", "learner", "n_classes", "norm_source", "filter_mode", "window_ms", "hop_ms", "seed")
 
-    ``window_ms`` / ``hop_ms`` are the RMS window and hop actually used (rounded to whole
-    samples at the recording's rate when configured).
-    """
 
-    subject: str
-    learner: str
-    n_classes: int
-    norm_source: str
-    filter_mode: str
-    window_ms: float
-    hop_ms: float
-    seed: int
+class StreamFacts(make_dataclass("StreamFacts", [(f.name, f.type) for f in fields(ResultRow) if f.name in FACT_COLUMNS], frozen=True)):
+    """The :data:`FACT_COLUMNS` of one subject's rows, typed as in :class:`ResultRow`
+    (``window_ms`` / ``hop_ms``: the RMS window and hop actually used, rounded to whole
+    samples at the recording's rate when configured)."""
 
-    def row(self, *, order: str, setting: str, update_rule: str, step: int, trained_day: int, day: int,
-            day_position: int, test_repetition: int, accuracy: float, n_windows: int, hyperparameters: str) -> ResultRow:
+    def row(self, **result: object) -> ResultRow:
         """The one place a result row is made: these facts plus one test repetition's result
-        (``hyperparameters``: the constructor values of the learner that made it, sorted JSON)."""
-        return ResultRow(
-            subject=self.subject, order=order, setting=setting, learner=self.learner, update_rule=update_rule,
-            step=step, trained_day=trained_day, day=day, day_position=day_position, test_repetition=test_repetition,
-            accuracy=accuracy, n_windows=n_windows, n_classes=self.n_classes, norm_source=self.norm_source,
-            filter_mode=self.filter_mode, window_ms=self.window_ms, hop_ms=self.hop_ms, seed=self.seed,
-            hyperparameters=hyperparameters,
-        )
+        (``order, setting, update_rule, step, trained_day, day, day_position, test_repetition,
+        accuracy, n_windows`` and ``hyperparameters``: the learner's constructor values, sorted JSON)."""
+        return ResultRow(**{name: getattr(self, name) for name in FACT_COLUMNS}, **result)
 
 
 @dataclass(frozen=True)
