@@ -39,7 +39,7 @@ from deltacl.learners import registry
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
 from deltacl.scenarios.store import StreamFacts
-from deltacl.scenarios.study import base_params
+from deltacl.scenarios.study import base_params, build_study
 from deltacl.selection.search import TIE_BREAKS, choose
 from deltacl.selection.folds import FOLD_RULES
 
@@ -52,16 +52,16 @@ VARIANTS = {
 
 
 def load_days(data: str, selection: str):
-    """Config, calibration/test splits of every subject's days, computed once."""
+    """The study (built and checked from the config), calibration/test splits of every subject's days, computed once."""
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[*DATA[data], f"selection={selection}", "+scenario=days"])
-    dataset, chain = instantiate(cfg.dataset), instantiate(cfg.preprocessing.chain)
+        built = build_study(compose(config_name="config", overrides=[*DATA[data], f"selection={selection}", "+scenario=days"]))
+    dataset, chain = built.make_dataset(), built.chain
     subjects = {}
     for subject in dataset.subjects():
         recordings = dataset.load_subject(subject)
         n_classes = recordings[0].n_classes
-        subjects[subject] = (n_classes, [DaySplits.from_windows(chain.features(r), int(cfg.scenario.calibration_repetitions), n_classes) for r in recordings])
-    return cfg, subjects
+        subjects[subject] = (n_classes, [DaySplits.from_windows(chain.features(r), built.scenario.calibration_repetitions, n_classes) for r in recordings])
+    return built, subjects
 
 
 def day_orders(n_days: int) -> list[tuple[int, ...]]:
@@ -78,9 +78,9 @@ def later_day_accuracy(experiences, orders, setting, factory, n_classes) -> list
 
 
 def study(data: str, learners: list[str], selection: str) -> list[dict]:
-    cfg, subjects = load_days(data, selection)
-    sel_cfg = cfg.selection
-    norm_source = cfg.preprocessing.normalization
+    built, subjects = load_days(data, selection)
+    sel_cfg = built.config.selection
+    norm_source = built.norm_source
     rows = []
     for learner in learners:
         with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):

@@ -1,5 +1,6 @@
 # @package _global_
-# A study in seconds (synthetic data: 3 days of 4 repetitions of 0.5 s at 1 kHz), to try a setting or a new component end to end before the real run:
+# A study in seconds (synthetic data: 3 days of 4 repetitions of 0.5 s at 1 kHz), to try a
+# setting or a new component end to end before the real run:
 #   python -m deltacl +experiment=quick
 #   python -m deltacl +experiment=quick learner=knn preprocessing.normalization=frozen
 defaults:
