@@ -21,10 +21,9 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 from deltacl.app import config_dir
+from deltacl.scenarios.experiences import DaySplits, experiences_for_order
 from deltacl.scenarios.store import ResultRow, StreamFacts
 from deltacl.scenarios.study import Study, build_study
-from deltacl.scenarios.days import order_name
-from deltacl.scenarios.experiences import DaySplits, experiences_for_order
 
 LEARNERS = ("rlsc", "rf_rlsc")
 TARGET_S = 300.0

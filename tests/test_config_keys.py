@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig
 
 from conftest import compose_config
 from deltacl.app import available

@@ -4,6 +4,10 @@ Writes into the run folder: ``parts/`` and ``results.csv`` (tidy rows, see
 :mod:`deltacl.scenarios.store`), ``summary.json``, ``checkpoints/`` (final model of each
 stream, plain tensors), and TensorBoard events. Units already in ``parts/`` are skipped, so
 re-running the same command in the same folder resumes an interrupted run.
+
+Its components come built and checked from :func:`deltacl.scenarios.study.build_study`
+(``Study.run`` calls :func:`run_study`); rows are :class:`~deltacl.scenarios.store.ResultRow`,
+the per-setting metrics :func:`deltacl.metrics.summarize`.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ from conftest import TINY
 from deltacl.app import available
 from deltacl.errors import ConfigError
 from deltacl.learners import registry
-from deltacl.loggers import Logger, NullLogger
+from deltacl.loggers import NullLogger
 from deltacl.scenarios.experiences import NormSource
 from deltacl.scenarios.study import Study, build_study
 
