@@ -85,3 +85,18 @@ def test_importing_figures_and_loggers_leaves_the_matplotlib_backend(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={"MPLBACKEND": "svg", "PATH": ""}, check=True).stdout.split()
     assert out == ["svg", "svg"]
+
+
+@pytest.mark.parametrize("name", sorted(registry()))
+def test_no_learner_reads_the_global_random_state(name):
+    """With the global seed gone from the study, every learner must seed itself (its ``seed``)."""
+    g = torch.Generator().manual_seed(0)
+    y = torch.arange(3).repeat_interleave(20)
+    x = (torch.eye(3, 5, dtype=torch.float64)[y] + 0.3 * torch.rand(60, 5, generator=g, dtype=torch.float64)).clamp(0, 1)
+    scores = []
+    for global_seed in (1, 2):
+        torch.manual_seed(global_seed)
+        learner = registry()[name]()
+        first, second = torch.arange(0, 60, 2), torch.arange(1, 60, 2)
+        scores.append(learner.fit(x[first], y[first]).update(x[second], y[second]).scores(x))
+    assert torch.equal(scores[0], scores[1])
