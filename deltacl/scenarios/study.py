@@ -42,6 +42,8 @@ from deltacl.learners.base import Learner
 from deltacl.loggers.base import Logger
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import NormSource
+from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
+from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
 
 
@@ -95,10 +97,8 @@ class Study:
         """A fresh learner: the configured arguments, ``params`` (e.g. selected values) over them."""
         return self.learner_cls(**{**self.base_params, **params})
 
-    def study_config(self):
+    def study_config(self) -> StudyConfig:
         """The runner's settings (:class:`~deltacl.scenarios.runner.StudyConfig`)."""
-        from deltacl.scenarios.runner import StudyConfig
-
         return StudyConfig(
             learner_name=self.learner_cls.name, norm_source=self.norm_source.value, seed=self.seed, progress=self.progress,
             checkpoints=self.checkpoints, selection=self.selection, base_params=dict(self.base_params),
@@ -110,8 +110,6 @@ class Study:
         ``on_accepted(run_dir)`` runs once the folder accepted this run (the app writes Hydra's
         record there); ``verbose`` prints the per-day table and the run folder.
         """
-        from deltacl.scenarios.run_folder import RunFolderLock
-
         run_dir = Path(run_dir)
         with RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
             dataset = self._take(run_dir)
@@ -123,7 +121,6 @@ class Study:
         """Fingerprint of the settings, the dataset, fingerprint of its recordings, the checks
         that need the data's own rate, and ``config.yaml``; returns the dataset."""
         from deltacl.export.settings import check_export_against_data
-        from deltacl.scenarios.run_folder import atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
 
         check_fingerprint(run_dir, OmegaConf.to_container(self.config, resolve=True))
         dataset = self.make_dataset()
@@ -137,7 +134,6 @@ class Study:
 
     def _run(self, run_dir: Path, dataset, verbose: bool) -> dict:
         from deltacl.report.table import per_day_table
-        from deltacl.scenarios.runner import run_study
 
         logger = self.make_logger(run_dir=run_dir)
         try:
