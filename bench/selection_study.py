@@ -34,9 +34,11 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import get_class, instantiate
 
-from deltacl.app import base_params, config_dir
+from deltacl.app import config_dir
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import DaySplits, experiences_for_order
+from deltacl.scenarios.store import StreamFacts
+from deltacl.scenarios.study import base_params, build_study
 from deltacl.selection.search import TIE_BREAKS, choose
 from deltacl.selection.folds import FOLD_RULES
 
@@ -49,16 +51,16 @@ VARIANTS = {
 
 
 def load_days(data: str, selection: str):
-    """Config, calibration/test splits of every subject's days, computed once."""
+    """The study (built and checked from the config), calibration/test splits of every subject's days, computed once."""
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[*DATA[data], f"selection={selection}", "+scenario=days"])
-    dataset, chain = instantiate(cfg.dataset), instantiate(cfg.preprocessing.chain)
+        built = build_study(compose(config_name="config", overrides=[*DATA[data], f"selection={selection}", "+scenario=days"]))
+    dataset, chain = built.make_dataset(), built.chain
     subjects = {}
     for subject in dataset.subjects():
         recordings = dataset.load_subject(subject)
         n_classes = recordings[0].n_classes
-        subjects[subject] = (n_classes, [DaySplits.from_windows(chain.features(r), int(cfg.scenario.calibration_repetitions), n_classes) for r in recordings])
-    return cfg, subjects
+        subjects[subject] = (n_classes, [DaySplits.from_windows(chain.features(r), built.scenario.calibration_repetitions, n_classes) for r in recordings])
+    return built, subjects
 
 
 def day_orders(n_days: int) -> list[tuple[int, ...]]:
@@ -70,14 +72,14 @@ def day_orders(n_days: int) -> list[tuple[int, ...]]:
 def later_day_accuracy(experiences, orders, setting, factory, n_classes) -> list[float]:
     """Mean diagonal accuracy over positions >= 1, one value per order."""
     scenario = DaysScenario(orders=[list(o) for o in orders], settings=[setting], evaluate="summary")
-    meta = {"n_classes": n_classes, "norm_source": "-", "row": {}}
-    return [float(np.mean(r.matrix.per_day[1:])) for r in scenario.run_orders(experiences, orders, setting, factory, meta)]
+    facts = StreamFacts("-", "-", n_classes, "-", "-", 0.0, 0.0, 0)  # only the matrices are used
+    return [float(np.mean(r.matrix.per_day[1:])) for r in scenario.run_orders(experiences, orders, setting, factory, facts)]
 
 
 def study(data: str, learners: list[str], selection: str) -> list[dict]:
-    cfg, subjects = load_days(data, selection)
-    sel_cfg = cfg.selection
-    norm_source = cfg.preprocessing.normalization
+    built, subjects = load_days(data, selection)
+    sel_cfg = built.config.selection
+    norm_source = built.norm_source
     rows = []
     for learner in learners:
         with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from deltacl.app import config_dir
+from conftest import compose_config
 from deltacl.baselines.knn import KNN
 from deltacl.baselines.lda import LDA
 from deltacl.baselines.mlp import MLP
@@ -19,17 +18,15 @@ from test_selection_rlsc_fast import toy
 
 
 def selection(name: str, *overrides: str) -> ModelSelection:
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[f"selection={name}", *overrides])
+    cfg = compose_config([f"selection={name}", *overrides])
     assert cfg.selection.name == name
     sel = instantiate(cfg.selection)
     assert isinstance(sel, ModelSelection) and sel.name == name
     return sel
 
 
-def test_none_stays_a_plain_name():
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["selection=none"])
+def test_none_stays_a_plain_name(compose):
+    cfg = compose(["selection=none"])
     assert dict(cfg.selection) == {"name": "none"}
 
 
