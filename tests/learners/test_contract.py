@@ -10,20 +10,18 @@ registry discovers has ``conf/learner/<name>.yaml`` naming it, and nothing else 
 from __future__ import annotations
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.utils import get_class
 
-from deltacl.app import available, config_dir
+from deltacl.app import available
 from deltacl.learners import Learner, registry
 
 REGISTRY = registry()
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))
-def test_every_registered_learner_has_a_config_naming_its_class(name):
+def test_every_registered_learner_has_a_config_naming_its_class(name, compose):
     assert name in available("learner"), f"conf/learner/{name}.yaml is missing"
-    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=[f"learner={name}"])
+    cfg = compose([f"learner={name}"])
     assert get_class(cfg.learner._target_) is REGISTRY[name]
 
 
