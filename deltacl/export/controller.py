@@ -200,6 +200,9 @@ class Controller(nn.Module):
         # the tick's copies: weights of z (n_inputs, n_labels) and the intercept row (0 without)
         self.register_buffer("weights", torch.zeros(n_inputs, n_labels, dtype=dtype))
         self.register_buffer("bias", torch.zeros(n_labels, dtype=dtype))
+        self.register_buffer("tick_shift", torch.zeros(n_channels, dtype=dtype))
+        self.register_buffer("tick_offset", torch.zeros(n_labels, dtype=dtype))
+        self.tick_shift.copy_(self.tick_derived()[0])
         self._refresh_tick_weights()
 
     # the random-feature draw as the checkpoint holds it, for Python callers (a TorchScript
@@ -248,7 +251,7 @@ class Controller(nn.Module):
         if not self.started:
             self.filter_state.copy_(self.filter.initial_state(x[0]))
             self.started = True
-        y, state = self.filter.causal(x, self.filter_state)
+        y, state = self.filter.full_block(x, self.filter_state)  # filter + new state: two products
         self.filter_state.copy_(state)
         self.block_power[self.position] = self.rms.block_power(y)
         self.position = (self.position + 1) % self.n_blocks
@@ -287,35 +290,41 @@ class Controller(nn.Module):
     def _scores(self, rms: torch.Tensor) -> torch.Tensor:
         """``(n, n_labels)`` scores of raw RMS ``(n, channels)`` in the tick's dtype; untrained labels -inf.
 
-        The bias is added as a row (not a column of ones, :meth:`_model_features64`): one
-        concatenation less per tick, the same scores.
+        Fewer small ops per tick, the same maths: the min-max step is one ``addcmul`` with
+        :attr:`tick_shift` ``= -min * scale``; the bias row and the untrained labels' ``-inf``
+        are one offset :attr:`tick_offset` added by the ``addmm`` of the scores (not a column of
+        ones, :meth:`_model_features64`; no ``masked_fill``). Both are derived from the model
+        state by :meth:`tick_derived` whenever it changes.
         """
-        z = min_max_apply(rms, self.norm_min, self.norm_scale)
+        z = torch.addcmul(self.tick_shift, rms, self.norm_scale)  # min_max_apply: (rms - min) * scale
         if self.use_rff:
             z = self.rff(z)
-        scores = z @ self.weights
-        if self.fit_intercept:
-            scores = scores + self.bias
-        return scores.masked_fill(~self.seen, float("-inf"))
+        return torch.addmm(self.tick_offset, z, self.weights)  # + bias, -inf for untrained labels
 
     def _clear_votes(self) -> None:
         self.n_votes = 0
         self.votes.fill_(-1)
 
     def _vote(self, raw: int) -> int:
+        """Majority of the last ``n_vote`` ballots (``raw`` the latest); ties: the most recent label.
+
+        Integer arithmetic on the ``n_vote`` ballots (one ``tolist``), no tensor ops per label.
+        """
         self.votes[self.n_votes % self.n_vote] = raw
         self.n_votes += 1
-        recent = self.votes[self.votes >= 0]
-        counts = torch.bincount(recent, minlength=self.n_labels)
-        best = int(counts.max())
-        if int(counts[raw]) == best:
-            return raw
-        # ties between other labels: the most recent of them wins
-        for back in range(1, self.n_vote):
-            label = int(self.votes[(self.n_votes - 1 - back) % self.n_vote])
-            if label >= 0 and int(counts[label]) == best:
-                return label
-        return int(counts.argmax())
+        ballots = torch.jit.annotate(List[int], self.votes.tolist())
+        best = -1
+        best_count = 0
+        for back in range(self.n_vote):  # the most recent ballot first: it wins a tie
+            label = ballots[(self.n_votes - 1 - back) % self.n_vote]
+            if label >= 0:
+                count = 0
+                for other in ballots:
+                    if other == label:
+                        count += 1
+                if count > best_count:
+                    best, best_count = label, count
+        return best
 
     # -- the daily calibration, on the device ---------------------------------------------
     @torch.jit.export
@@ -340,6 +349,7 @@ class Controller(nn.Module):
         self.norm_scale64.copy_(scale)
         self.norm_min.copy_(minimum.to(self.norm_min.dtype))
         self.norm_scale.copy_(scale.to(self.norm_scale.dtype))
+        self.tick_shift.copy_(self.tick_derived()[0])
 
     @torch.jit.export
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
@@ -389,3 +399,14 @@ class Controller(nn.Module):
         self.weights.copy_(self.weights64[:n_inputs].to(self.weights.dtype))
         if self.fit_intercept:
             self.bias.copy_(self.weights64[n_inputs].to(self.bias.dtype))
+        self.tick_offset.copy_(self.tick_derived()[1])
+
+    @torch.jit.export
+    def tick_derived(self) -> Tuple[torch.Tensor, torch.Tensor]:
+        """What the tick derives from the model state, in its dtype (:meth:`_scores`):
+        ``tick_shift = -norm_min * norm_scale (channels,)`` and ``tick_offset (n_labels,)``
+        (the bias, or 0, and ``-inf`` for labels never trained on). The exported programs
+        (:mod:`deltacl.export.program`) refresh both from it after calibrate / update."""
+        shift = (-(self.norm_min64 * self.norm_scale64)).to(self.norm_min.dtype)
+        offset = self.bias if self.fit_intercept else torch.zeros_like(self.bias)
+        return shift, offset.masked_fill(~self.seen, float("-inf"))

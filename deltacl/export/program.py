@@ -122,7 +122,7 @@ class StepProgram(_Program):
         # filter, block power, RMS, scores (Controller.step)
         held = x[-1]
         filter_state = torch.where(started, filter_state, c.filter.initial_state(x[0]))
-        y, filter_state = c.filter.causal(x, filter_state)
+        y, filter_state = c.filter.full_block(x, filter_state)
         slot = torch.arange(n_blocks).unsqueeze(1) == position
         block_power = torch.where(slot, c.rms.block_power(y).unsqueeze(0), block_power)
         position = (position + 1) % n_blocks
@@ -191,6 +191,7 @@ class CalibrateProgram(_Program):
         c.norm_scale64.copy_(torch.where(ok, scale, c.norm_scale64))
         c.norm_min.copy_(torch.where(ok, lo.to(c.norm_min.dtype), c.norm_min))
         c.norm_scale.copy_(torch.where(ok, scale.to(c.norm_scale.dtype), c.norm_scale))
+        c.tick_shift.copy_(c.tick_derived()[0])  # from the (selected) statistics above
         return code
 
 
@@ -219,6 +220,7 @@ class UpdateProgram(_Program):
         c.weights.copy_(torch.where(ok, weights[:n_inputs].to(c.weights.dtype), c.weights))
         if c.fit_intercept:
             c.bias.copy_(torch.where(ok, weights[n_inputs].to(c.bias.dtype), c.bias))
+        c.tick_offset.copy_(c.tick_derived()[1])  # from the (selected) bias and seen above
         return code
 
 

@@ -88,6 +88,9 @@ class SOSFilter(nn.Module):
         self.register_buffer("observe", torch.from_numpy(observe))
         self.register_buffer("inject", torch.from_numpy(inject))
         self.register_buffer("powers", torch.from_numpy(powers))
+        # one full block as two products: [y; s_new] = [O; A^N] s + [T; K] x  ((N + S, C))
+        self.register_buffer("block_state", torch.from_numpy(np.concatenate([observe, powers[block]])))
+        self.register_buffer("block_input", torch.from_numpy(np.concatenate([toeplitz, inject])))
         zi = scipy.signal.sosfilt_zi(sos).reshape(-1)
         self.register_buffer("steady_state", torch.from_numpy(zi))
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
@@ -100,6 +103,18 @@ class SOSFilter(nn.Module):
         Starting from it removes the start-up transient of a DC offset (scipy's ``sosfilt_zi``).
         """
         return self.steady_state.to(first.dtype)[:, None] * first[None, :]
+
+    @torch.jit.export
+    def full_block(self, x: torch.Tensor, state: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        """One block of exactly ``block`` samples ``x: (block, channels)`` from ``state: (S, channels)``.
+
+        Two matrix products (``[O; A^N] s``, then ``+ [T; K] x``) give the output and the new
+        state together: the controller's tick (block = hop). Returns views ``(y (block, channels),
+        state (S, channels))`` of one ``(block + S, channels)`` result. Buffers must already be in
+        ``x.dtype`` (``SOSFilter(...).to(dtype)``).
+        """
+        both = torch.addmm(torch.mm(self.block_state, state), self.block_input, x)
+        return both[: self.block], both[self.block :]
 
     @torch.jit.export
     def causal(self, x: torch.Tensor, state: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, torch.Tensor]:
