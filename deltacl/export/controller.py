@@ -310,7 +310,7 @@ class Controller(nn.Module):
 
         Integer arithmetic on the ``n_vote`` ballots (one ``tolist``), no tensor ops per label.
         """
-        self.votes[self.n_votes % self.n_vote] = raw
+        self.votes[self.n_votes % self.n_vote].fill_(raw)  # fill_: no scalar tensor made
         self.n_votes += 1
         ballots = torch.jit.annotate(List[int], self.votes.tolist())
         best = -1

@@ -161,7 +161,11 @@ def refactor(gram: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> Tuple[to
     """
     gram = add_gram_upper(gram, x, beta)
     factor, info = torch.linalg.cholesky_ex(gram, upper=True)
-    return gram, factor, (info == 0) & torch.isfinite(factor).all()
+    # One reduction instead of isfinite(factor).all() (which made four (m, m) temporaries):
+    # with info == 0 and a finite Gram, |R_ij| <= sqrt(G_jj) < 1.4e154, so the sum of the
+    # m^2 entries cannot overflow; it is finite exactly when every entry is. A non-finite
+    # Gram gives a non-finite factor (NaN/Inf propagate through potrf) or info != 0.
+    return gram, factor, (info == 0) & torch.isfinite(factor.sum())
 
 
 def update_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
