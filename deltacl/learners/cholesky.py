@@ -299,6 +299,11 @@ class DeferredFactor:
         inverse = self.inverse
         if inverse is None:
             inverse = torch.cholesky_inverse(self.r0, upper=True)
+            if not inverse.is_contiguous():
+                # potri's result is column-major and exactly symmetric (torch fills the other
+                # triangle by copying), so its transpose is the same matrix, row-major: the
+                # per-sample mat-vec then streams rows (~30 vs ~50 us at m = 500)
+                inverse = inverse.t()
             self.inverse = inverse
         return inverse
 

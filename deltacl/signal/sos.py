@@ -137,6 +137,8 @@ class SOSFilter(nn.Module):
         observe = self.observe.to(dtype)
         inject = self.inject.to(dtype)
         powers = self.powers.to(dtype)
+        block_state = self.block_state.to(dtype)
+        block_input = self.block_input.to(dtype)
         out = torch.empty_like(x)
         n = x.shape[0]
         full = self.block
@@ -144,9 +146,10 @@ class SOSFilter(nn.Module):
         while start < n:
             r = min(full, n - start)
             xb = x[start : start + r]
-            if r == full:
-                out[start : start + r] = toeplitz @ xb + observe @ state
-                state = powers[full] @ state + inject @ xb
+            if r == full:  # as full_block: output and new state from two products
+                both = torch.addmm(torch.mm(block_state, state), block_input, xb)
+                out[start : start + r] = both[:full]
+                state = both[full:]
             else:
                 out[start : start + r] = toeplitz[:r, :r] @ xb + observe[:r] @ state
                 state = powers[r] @ state + inject[:, full - r :] @ xb
