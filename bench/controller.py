@@ -63,7 +63,7 @@ N_CLASSES = 7
 N_VOTE = 5
 CLASS_NAMES = ["rest", "hand_closing", "hand_opening", "wrist_pronation", "wrist_supination", "wrist_flexion", "wrist_extension"]
 N_CALIBRATION_WINDOWS = 518
-TARGETS = {"tick_p50_us": 100.0, "tick_p99_us": 500.0, "update_ms": 50.0}
+TARGETS = {"tick_p50_us": 50.0, "tick_p99_us": 200.0, "update_ms": 50.0}  # issue 13: p50 <= 50 us, p99 <= 200 us
 PROFILE_TICKS = 500
 
 #: Run in a fresh interpreter: VmRSS around torch.jit.load (first load, then 10 ticks, then a second load).

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -37,7 +38,9 @@ from deltacl.learners import RFRLSC, RLSC
 
 M, LAM, GAMMA = 500, 0.01, 0.5
 REPS, CLASSES, WINDOWS, CHANNELS = 2, 7, 37, 64
-DAILY_SPEEDUP, W_TOL, STREAM_MEDIAN_US = 50.0, 1e-8, 300.0
+DAILY_SPEEDUP, W_TOL, STREAM_MEDIAN_US = 100.0, 1e-8, 150.0
+#: the daily update's arithmetic floor: the Gram's upper triangle (k m^2, a syrk) + Cholesky (m^3 / 3)
+FLOOR_FLOPS = REPS * CLASSES * WINDOWS * M * M + M**3 / 3
 
 
 @dataclass
@@ -225,12 +228,32 @@ def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tenso
     err_ours = float((ours.weights - w_batch).abs().max())
     err_b = float(np.abs(w_b - w_batch.numpy()).max())
     ok = t_b / t_ours >= DAILY_SPEEDUP and err_ours <= W_TOL
+    peak = mm_peak_flops()
+    t_floor = FLOOR_FLOPS / peak
+    floor_note = (
+        f"{FLOOR_FLOPS:.2e} flops / torch.mm peak {peak / 1e9:.1f} GFLOP/s ({torch.get_num_threads()} thread(s)); "
+        f"ours achieves {FLOOR_FLOPS / t_ours / 1e9:.1f} GFLOP/s = {t_ours / t_floor:.2f}x the floor"
+    )
     return [
         Row("daily: ours, RLSC.update (blocked rank-k, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
         Row("daily: (a) batch re-fit on all 1036 windows", t_batch, None, t_b / t_batch, 0.0),
         Row("daily: (b) choldate.cholupdate + 2 solves / sample", t_b, None, 1.0, err_b),
         Row("daily: RF feature map of 518 windows (not in the above)", t_feat),
+        Row("daily: floor (Gram k m^2 + Cholesky m^3/3 at the torch.mm peak)", t_floor, None, t_b / t_floor, None, floor_note),
     ]
+
+
+def mm_peak_flops(size: int = 1024, runs: int = 7) -> float:
+    """float64 ``torch.mm`` rate (flop/s) of ``(size, size)`` matrices at the current thread count (median of runs)."""
+    a = torch.randn(size, size, dtype=torch.float64)
+    b = torch.randn(size, size, dtype=torch.float64)
+    torch.mm(a, b)
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        torch.mm(a, b)
+        times.append(time.perf_counter() - start)
+    return 2.0 * size**3 / float(np.median(times))
 
 
 def streaming_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tensor, torch.Tensor], repeats: int, n: int) -> list[Row]:
@@ -310,6 +333,8 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     prev, today = day(0), day(1)
     rows = daily_rows(prev, today, repeats) + streaming_rows(prev, today, max(1, repeats // 2), n_stream)
     print(f"M={M}, lambda={LAM}, gamma={GAMMA}, day = {REPS} reps x {CLASSES} classes x {WINDOWS} windows x {CHANNELS} channels, float64")
+    load = " ".join(f"{v:.2f}" for v in os.getloadavg()) if hasattr(os, "getloadavg") else "unknown"
+    print(f"torch threads {torch.get_num_threads()}, load average {load}")
     print(f"daily: median of {repeats} interleaved rounds (x3 runs for the ms cases); stream: {max(1, repeats // 2)} interleaved passes of {n_stream} samples")
     print(table(rows))
     return all(not r.target or r.target.startswith("PASS") for r in rows)

@@ -2,7 +2,8 @@
 
 Every tick (``hop`` new samples, 50 ms) :meth:`Controller.step` runs the causal notch +
 band-pass with carried state (the blocked recursion of :class:`~deltacl.signal.sos.SOSFilter`
-with block = hop, so one tick is three small matrix products), keeps the per-block sums of
+with block = hop: :meth:`~deltacl.signal.sos.SOSFilter.full_block`, the output and the new
+state from two matrix products), keeps the per-block sums of
 squares of the last ``window`` samples, computes RMS, normalizes with the day's min-max
 statistics, maps to random Fourier features, scores the classes, and smooths the raw
 decision by a majority vote over the last ``n_vote`` decisions (ties go to the most recent).
