@@ -121,3 +121,30 @@ def test_zero_phase_refuses_too_short_input():
     filt = SOSFilter(design_bandpass(20, 500, 4, FS))
     with pytest.raises(ValueError, match="edge padding"):
         filt.zero_phase(torch.zeros(filt.padlen, 1, dtype=torch.float64))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    order=st.integers(min_value=1, max_value=4),
+    block=st.sampled_from([1, 3, 32, 100]),
+    n=st.integers(min_value=1, max_value=400),
+    seed=st.integers(min_value=0, max_value=2**16),
+)
+def test_full_block_and_causal_equal_sosfilt_from_any_state(order, block, n, seed):
+    """The fused block map ([y; s'] = [O; A^N] s + [T; K] x) equals scipy's recursion from a random state."""
+    sos = cascade(design_notch(50, 30, FS), design_bandpass(20, 450, order, FS))
+    filt = SOSFilter(sos, block=block)
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n, 2))
+    zi = rng.standard_normal((filt.n_sections, 2, 2))
+    ref, ref_zf = scipy.signal.sosfilt(sos, x, axis=0, zi=zi)
+    state = torch.from_numpy(zi.reshape(filt.state_size, 2).copy())
+    y, zf = filt.causal(torch.from_numpy(x), state)
+    scale = max(1.0, float(np.abs(ref).max()))
+    assert np.abs(y.numpy() - ref).max() < 1e-9 * scale
+    assert np.abs(zf.numpy().reshape(ref_zf.shape) - ref_zf).max() < 1e-9 * scale
+    if n >= block:  # one full block through full_block, as the controller's tick
+        y1, s1 = filt.full_block(torch.from_numpy(x[:block]), state)
+        ref1, ref1_zf = scipy.signal.sosfilt(sos, x[:block], axis=0, zi=zi)
+        assert np.abs(y1.numpy() - ref1).max() < 1e-9 * scale
+        assert np.abs(s1.numpy().reshape(ref1_zf.shape) - ref1_zf).max() < 1e-9 * scale
