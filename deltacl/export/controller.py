@@ -409,5 +409,7 @@ class Controller(nn.Module):
         (the bias, or 0, and ``-inf`` for labels never trained on). The exported programs
         (:mod:`deltacl.export.program`) refresh both from it after calibrate / update."""
         shift = (-(self.norm_min64 * self.norm_scale64)).to(self.norm_min.dtype)
-        offset = self.bias if self.fit_intercept else torch.zeros_like(self.bias)
+        # without the intercept `bias` is not read at all: torch.export / AOTI would otherwise
+        # see a state buffer that no program mutates and fold it into code
+        offset = self.bias if self.fit_intercept else torch.zeros(self.n_labels, dtype=self.norm_min.dtype)
         return shift, offset.masked_fill(~self.seen, float("-inf"))
