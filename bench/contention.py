@@ -123,21 +123,28 @@ def all_within(idle: dict[str, list[tuple[str, float]]], busy: dict[str, list[tu
     return True
 
 
-def contended(runs: dict[str, Callable[..., bool]], repeats: int | None, quick: bool, load: Callable[[], str], core: int = 0, show: bool = False) -> bool:
+def contended(runs: dict[str, Callable[..., bool]], repeats: int | None, quick: bool, load: Callable[[], str], core: int = 0,
+              show: bool = False, reset: Callable[[], None] | None = None) -> bool:
     """Each benchmark idle, then with a spinner on ``core``; prints the side-by-side table.
 
     Returns True when every row is within 2x of idle. Each benchmark's idle and contended
     runs follow each other, so a change in the machine's other load hits one pair, not a side.
+    ``reset()`` runs before each run (e.g. restores torch's thread count a benchmark changed).
     """
+    reset = reset or (lambda: None)
     if not Spinner.available(core):
         raise RuntimeError(f"bench.contention: cannot pin a busy process to core {core} here (needs os.sched_setaffinity)")
     idle: dict[str, list[tuple[str, float]]] = {}
     busy: dict[str, list[tuple[str, float]]] = {}
-    print(f"contended run: each benchmark idle, then with a pure-Python spin loop pinned to core {core}; {load()}")
+    import torch
+
+    print(f"contended run: each benchmark idle, then with a pure-Python spin loop pinned to core {core}; torch threads {torch.get_num_threads()}; {load()}")
     for name, run in runs.items():
+        reset()
         start = time.perf_counter()
         idle[name], _ = run_rows(run, repeats, quick, show)
         t_idle = time.perf_counter() - start
+        reset()
         with Spinner(core):
             start = time.perf_counter()
             busy[name], _ = run_rows(run, repeats, quick, show)

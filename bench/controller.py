@@ -47,6 +47,7 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from bench.contention import record
 from deltacl.export.build import save_controller
 from deltacl.export.formats import FORMATS, SUFFIX, load_exported, save_exported
 from deltacl.export.controller import Controller
@@ -461,6 +462,9 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     ticks, warmup = (300, 50) if quick else (2000, 200)
     rows, facts = run_benchmark(ticks=ticks, warmup=warmup, repeats=repeats or (3 if quick else 20))
     print_report(rows, facts)
+    for r in rows:  # the timed rows, for python -m bench --contended
+        if r.unit in ("us", "ms") and not r.measure.startswith("tick max"):
+            record(r.measure, r.value * (1e-6 if r.unit == "us" else 1e-3))
     return not any(r.status == "FAIL" for r in rows)
 
 

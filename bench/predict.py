@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from bench.contention import record
 from deltacl.learners import Learner, registry
 
 CLASSES, WINDOWS, CHANNELS = 7, 37, 64
@@ -150,6 +151,9 @@ def run(repeats: int | None = None, quick: bool = False, calls: int = 500) -> bo
         print(f"  {name}: {cls().hyperparameters()} (update_rule={cls.update_rule})")
     print(table(rows))
     print(claim(rows))
+    for r in rows:  # for python -m bench --contended
+        record(f"{r.name}: predict 1 window, median", r.median)
+        record(f"{r.name}: predict {r.n_batch} windows", r.batch)
     return True
 
 

@@ -40,9 +40,10 @@ import time
 import numpy as np
 import torch
 
+from bench.contention import record
 from deltacl.learners import RFRLSC
 from deltacl.selection import ModelSelection, grid_search
-from deltacl.selection.rlsc_fast import torch_threads
+from deltacl.threads import torch_threads
 from deltacl.selection.search import choose
 
 FAST_TARGET_S, SCORE_TOL = 30.0, 1e-8
@@ -123,6 +124,8 @@ def run(repeats: int | None = None, quick: bool = False, data: str = "synthetic"
     print("-" * 100)
     print(f"{'fast (one eigh per gamma and fold)':<48} | {t_fast:8.2f}s | ({fast.chosen['lam']:.4g}, {fast.chosen['gamma']:.4g}) | {best.score:.4f} (mean {best.mean:.4f}, {ties} tied)")
     print(f"{label:<48} | {t_naive:8.2f}s | ({naive.chosen['lam']:.4g}, {naive.chosen['gamma']:.4g}) | {naive.best.score:.4f}  [measured {naive.elapsed_s:.2f} s]")
+    record("fast path (selection=paper, RF-RLSC 50 x 50)", t_fast)  # for python -m bench --contended
+    record(f"naive loop, {len(picked)} gammas measured", naive.elapsed_s)
     print(f"\nratio naive / fast: {t_naive / t_fast:.0f}x{'' if full else ' (naive extrapolated)'}")
     print(f"max |CV score difference| over the {len(naive.rows)} compared grid points x {sel.folds} folds: {diff:.1e}")
     scope = "the full grid" if full else f"the {len(picked)} compared gammas"

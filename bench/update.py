@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 import torch
 
+from bench.contention import record
 from deltacl.learners import RFRLSC, RLSC
 
 M, LAM, GAMMA = 500, 0.01, 0.5
@@ -312,4 +313,6 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     print(f"M={M}, lambda={LAM}, gamma={GAMMA}, day = {REPS} reps x {CLASSES} classes x {WINDOWS} windows x {CHANNELS} channels, float64")
     print(f"daily: median of {repeats} interleaved rounds (x3 runs for the ms cases); stream: {max(1, repeats // 2)} interleaved passes of {n_stream} samples")
     print(table(rows))
+    for r in rows:  # for python -m bench --contended
+        record(r.method, r.median)
     return all(not r.target or r.target.startswith("PASS") for r in rows)

@@ -13,7 +13,7 @@ penalty: 2.0
 std_ddof: 0
 tie_tol: 1.0e-12
 fast_path: true
-threads: 1          # torch threads while searching (null = unchanged); 1 is fastest on a shared 2-core machine
+threads: null       # torch threads while searching; null = the run's threads.selection (conf/config.yaml), a number overrides it
 grids:
   knn:
     k: [1, 2, 3, 5, 9, 15, 25, 49]

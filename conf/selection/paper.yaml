@@ -15,7 +15,7 @@ penalty: 2.0        # score = mean - 2 std over the folds
 std_ddof: 0
 tie_tol: 1.0e-12
 fast_path: true     # RLSC / RF-RLSC: all lambdas of a fold from one eigendecomposition
-threads: 1          # torch threads while searching (null = unchanged); 1 is fastest on a shared 2-core machine
+threads: null       # torch threads while searching; null = the run's threads.selection (conf/config.yaml), a number overrides it
 # The grids are the learner classes' own (each class's hyperparameter_grid(), SPEC §5):
 # kNN k 1..49, MLP {1, 2, 3} layers x {25, 50, 100} units, random forest 50 tree counts in
 # 1..120, RLSC 50 lambdas in [1e-4, 1e3], RF-RLSC 50 x 50 lambdas x gammas in [5e-4, 50],

@@ -53,10 +53,12 @@ from deltacl.errors import DeltaclError
 #: Top-level config keys that do not change any result row, checkpoint or selection:
 #: ``progress`` (a progress bar), ``logger`` (TensorBoard events are a view of the rows),
 #: ``export`` (controllers are rebuilt from the checkpoints at the end of every run, whatever
-#: was done before) and ``hydra`` (where and how Hydra runs the job). ``checkpoints`` is NOT
-#: run-only: a resumed run with ``checkpoints=true`` would lack the checkpoints of the units
+#: was done before), ``hydra`` (where and how Hydra runs the job) and ``threads`` (torch's
+#: thread count: speed only; likewise ``selection.threads``, :data:`RUN_ONLY_SUBKEYS`).
+#: ``checkpoints`` is NOT run-only: a resumed run with ``checkpoints=true`` would lack the checkpoints of the units
 #: done without them.
-RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra")
+RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra", "threads")
+RUN_ONLY_SUBKEYS = (("selection", "threads"),)
 #: Version of the run folder's layout (part file names, fingerprint contents). A folder of
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).
@@ -217,8 +219,16 @@ class RunFolderLock:
 
 # ------------------------------------------------------------------------------ fingerprint
 def result_settings(config: dict) -> dict:
-    """The resolved config without :data:`RUN_ONLY_KEYS`."""
-    return {k: v for k, v in config.items() if k not in RUN_ONLY_KEYS}
+    """The resolved config without :data:`RUN_ONLY_KEYS` and :data:`RUN_ONLY_SUBKEYS`.
+
+    >>> result_settings({"seed": 0, "threads": {"default": 1}, "selection": {"name": "fast", "threads": 1}})
+    {'seed': 0, 'selection': {'name': 'fast'}}
+    """
+    out = {k: v for k, v in config.items() if k not in RUN_ONLY_KEYS}
+    for group, key in RUN_ONLY_SUBKEYS:
+        if isinstance(out.get(group), dict):
+            out[group] = {k: v for k, v in out[group].items() if k != key}
+    return out
 
 
 def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
@@ -277,7 +287,7 @@ def check_fingerprint(run_dir: str | os.PathLike, config: dict) -> None:
         raise RunFolderError(f"{path}: unreadable fingerprint ({exc}); {fresh}") from None
     if stored_format != FOLDER_FORMAT:
         raise RunFolderError(f"{run_dir} was written in run folder format {stored_format}, this deltacl writes format {FOLDER_FORMAT}: {fresh}")
-    diff = differences(stored_config, current["config"])
+    diff = differences(result_settings(stored_config), current["config"])  # a key made run-only later is ignored in old folders too
     if diff:
         raise RunFolderError(f"{run_dir} holds results of other settings: {'; '.join(diff)}; {fresh}")
 

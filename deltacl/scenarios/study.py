@@ -4,9 +4,10 @@
 key in one place, before any data is read or generated: the scenario is there, no ``???``
 value is left, scenario against dataset sizes, the normalization source, the export settings,
 the signal chain (and its band edges when the dataset's rate is configured), the learner class
-and its hyperparameters, the estimated memory, the model selection. :meth:`Study.run` then
-takes the run folder (one owner, the fingerprint of the settings and of the recordings, the
-config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
+and its hyperparameters, the estimated memory, the model selection, the thread policy
+(``threads:``, :mod:`deltacl.threads`). :meth:`Study.run` then, with the policy's torch
+thread count (restored after), takes the run folder (one owner, the fingerprint of the
+settings and of the recordings, the config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
 (:func:`deltacl.scenarios.runner.run_study`), and exports controllers when configured.
 
 Used by ``python -m deltacl`` (:func:`deltacl.app.run`), the benchmarks and the tests.
@@ -29,7 +30,7 @@ Example:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -45,6 +46,7 @@ from deltacl.scenarios.experiences import NormSource
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
 from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
+from deltacl.threads import DEFAULT_THREADS, ThreadPolicy
 
 
 @dataclass(frozen=True)
@@ -76,6 +78,9 @@ class Study:
         make_logger: ``make_logger(run_dir=...)`` -> a :class:`~deltacl.loggers.base.Logger`.
         configured_rate: ``(fs, powerline)`` when the dataset config gives both (checked against
             the chain already), else ``None`` (read from the data, checked by :meth:`run`).
+        threads: the torch thread count per hot path (``threads:``); :meth:`run` applies
+            ``threads.count("default")`` around the whole run, the selection its ``selection``
+            count around each search.
     """
 
     config: DictConfig
@@ -92,6 +97,7 @@ class Study:
     checkpoints: bool
     export: ExportSettings
     configured_rate: tuple[float, float] | None
+    threads: ThreadPolicy = field(default_factory=ThreadPolicy)
 
     def make_learner(self, **params: Any) -> Learner:
         """A fresh learner: the configured arguments, ``params`` (e.g. selected values) over them."""
@@ -108,10 +114,11 @@ class Study:
         """Take the run folder, build the dataset, run the study; returns the summary.
 
         ``on_accepted(run_dir)`` runs once the folder accepted this run (the app writes Hydra's
-        record there); ``verbose`` prints the per-day table and the run folder.
+        record there); ``verbose`` prints the per-day table and the run folder. Torch's thread
+        count is the policy's ``default`` inside (restored on return: :mod:`deltacl.threads`).
         """
         run_dir = Path(run_dir)
-        with RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
+        with self.threads.applied("default"), RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
             dataset = self._take(run_dir)
             if on_accepted is not None:
                 on_accepted(run_dir)
@@ -172,6 +179,9 @@ def build_study(cfg: DictConfig) -> Study:
         check_export_settings(export.setting, export.n_vote, export.dtype, scenario.settings, export.fault_limit, export.safe_gesture)
     chain = build("preprocessing.chain", cfg.preprocessing.chain)
     selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
+    threads = ThreadPolicy.from_config(cfg.get("threads", DEFAULT_THREADS))  # older composed configs lack the key
+    if selection is not None and selection.threads is None:  # a number in selection.threads overrides the policy
+        selection.threads = threads.count("selection")
     learner_cls = learner_class(cfg.learner)
     params = base_params(cfg.learner)
     learner = construct("learner", cfg.learner.get("_target_"), lambda: learner_cls(**params))  # its constructor checks the values
@@ -199,6 +209,7 @@ def build_study(cfg: DictConfig) -> Study:
         checkpoints=bool(cfg.checkpoints),
         export=export,
         configured_rate=None if fs is None or powerline is None else (float(fs), float(powerline)),
+        threads=threads,
     )
 
 

@@ -31,8 +31,9 @@ from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.selection.folds import FOLD_RULES, Fold, FoldPlan, make_folds
 from deltacl.selection.grids import expand_grid, grid_size
-from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path, torch_threads
+from deltacl.selection.rlsc_fast import FeatureCountStudy, feature_count_study, rlsc_grid_search, supports_fast_path
 from deltacl.selection.search import PENALTY, TIE_BREAKS, TIE_TOL, SearchResult, grid_search, no_search
+from deltacl.threads import check_count, torch_threads
 
 
 def _plain(value: Any) -> Any:
@@ -82,9 +83,10 @@ class ModelSelection:
         m_study: ``{"n_features": [...]}`` of the accuracy-vs-M study (learner classes with
             ``supports_m_study``, i.e. RF-RLSC), optionally with
             fixed ``lam`` / ``gamma`` (default: the values passed to :meth:`m_study`).
-        threads: torch threads while searching (restored after; ``None``: unchanged). The
-            configs use 1: on a shared 2-core machine the fast path's ``eigh`` (n ~ 400) runs
-            several times faster single-threaded.
+        threads: torch threads while searching (restored after; ``None``: unchanged). An
+            override: the shipped configs leave it ``null`` and :func:`~deltacl.scenarios.study.build_study`
+            fills it from the run's ``threads.selection`` (:mod:`deltacl.threads`; 1 by default:
+            on a shared 2-core machine the fast path runs ~5x faster single-threaded).
         description: free text.
     """
 
@@ -130,9 +132,7 @@ class ModelSelection:
         self.std_ddof = int(std_ddof)
         self.tie_tol = float(tie_tol)
         self.fast_path = bool(fast_path)
-        if threads is not None and (int(threads) != threads or threads < 1):
-            raise ConfigError("selection.threads", "an integer >= 1 or null", threads)
-        self.threads = None if threads is None else int(threads)
+        self.threads = check_count("selection.threads", threads)
         self.description = str(description or "")
         grids = _plain(grids) or {}
         if not isinstance(grids, Mapping):

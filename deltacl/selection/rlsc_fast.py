@@ -39,8 +39,7 @@ Example:
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +51,7 @@ from deltacl.learners.base import Learner, one_hot
 from deltacl.selection.folds import Fold
 from deltacl.selection.grids import grid_points
 from deltacl.selection.search import PENALTY, TIE_TOL, Row, SearchResult, choose, no_search
+from deltacl.threads import torch_threads
 
 _F64 = torch.float64
 SIDES = ("auto", "primal", "dual")
@@ -156,22 +156,6 @@ def fold_evaluations(
 
 
 # -- the search -------------------------------------------------------------------------
-@contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with ``n`` torch threads (``None``: as is), then restore the setting."""
-    if n is None:
-        yield
-        return
-    if int(n) != n or n < 1:
-        raise ValueError(f"rlsc_fast: num_threads must be an integer >= 1 or None, got {n}")
-    saved = torch.get_num_threads()
-    torch.set_num_threads(int(n))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(saved)
-
-
 def rlsc_grid_search(
     learner_cls: type[Learner],
     base_params: Mapping[str, Any],
@@ -192,9 +176,9 @@ def rlsc_grid_search(
     Same arguments and result (rows in grid order, same scoring and tie-break), computed
     with one eigendecomposition per (feature-map setting, fold). ``side``: ``"auto"``
     (the smaller of ``m`` and ``n_tr``), ``"primal"`` or ``"dual"``. ``num_threads``: torch
-    threads during the search (restored after; ``None`` = unchanged). On a busy small
-    machine 1 thread can be several times faster: LAPACK's ``eigh`` at n ~ 400 spends
-    most of its time synchronizing threads when the cores are shared.
+    threads during the search (restored after; ``None`` = unchanged; see :mod:`deltacl.threads`:
+    ``python -m bench threads`` measured ``selection=fast`` 5x slower with 2 threads than with
+    1 on a shared 2-core machine).
     """
     name = learner_cls.name
     if not supports_fast_path(learner_cls, grid):
