@@ -64,6 +64,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--contended", action="store_true", help=f"each benchmark idle, then with a busy process on core 0, rows side by side (default names: {', '.join(CONTENDED)})")
     parser.add_argument("--threads", type=int, default=None, help="torch threads for the run (default: the config's threads.default; 0 = torch's own setting)")
     parser.add_argument("--show", action="store_true", help="with --contended: print the benchmarks' own tables too")
+    parser.add_argument("--rounds", type=int, default=1, help="with --contended: (idle, contended) pairs per benchmark, fastest time per row kept (default 1)")
     args = parser.parse_args(argv)
     unknown = [n for n in args.names if n not in BENCHMARKS]
     if unknown:
@@ -72,6 +73,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
         parser.error("--repeats must be >= 1")
     if args.threads is not None and args.threads < 0:
         parser.error("--threads must be >= 0")
+    if args.rounds < 1:
+        parser.error("--rounds must be >= 1")
     return args
 
 
@@ -104,10 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         names = args.names or list(CONTENDED)
         runs = {name: importlib.import_module(BENCHMARKS[name]).run for name in names}
         threads = torch.get_num_threads()
-        passed = contended(runs, args.repeats, args.quick, load, show=args.show, reset=lambda: torch.set_num_threads(threads))
+        passed = contended(runs, args.repeats, args.quick, load, show=args.show, reset=lambda: torch.set_num_threads(threads), rounds=args.rounds)
         return 1 if args.strict and not passed else 0
-    passed = True
+    passed, threads = True, torch.get_num_threads()
     for name in args.names or list(BENCHMARKS):
+        torch.set_num_threads(threads)  # a benchmark may have pinned its own count
         module = importlib.import_module(BENCHMARKS[name])
         start = time.perf_counter()
         print(f"\n== {name} ==")

@@ -84,9 +84,26 @@ class Spinner:
 def run_rows(run: Callable[..., bool], repeats: int | None, quick: bool, show: bool = False) -> tuple[list[tuple[str, float]], bool]:
     """``run(repeats=..., quick=...)`` with its rows collected (and its output captured unless ``show``)."""
     out = io.StringIO()
-    with collect() as rows, (contextlib.nullcontext() if show else contextlib.redirect_stdout(out)):
+    with contextlib.ExitStack() as stack:
+        rows = stack.enter_context(collect())
+        if not show:
+            stack.enter_context(contextlib.redirect_stdout(out))
+            stack.enter_context(contextlib.redirect_stderr(out))
         passed = bool(run(repeats=repeats, quick=quick))
     return list(rows), passed
+
+
+def fastest(runs: list[list[tuple[str, float]]]) -> list[tuple[str, float]]:
+    """Per row (in the first run's order), the smallest time over ``runs``: a load burst in one round does not count.
+
+    >>> fastest([[("a", 2.0), ("b", 1.0)], [("a", 1.5), ("b", 3.0)]])
+    [('a', 1.5), ('b', 1.0)]
+    """
+    best: dict[str, float] = {}
+    for rows in runs:
+        for row, t in rows:
+            best[row] = min(t, best.get(row, t))
+    return [(row, best[row]) for row, _ in runs[0]] if runs else []
 
 
 def fmt_s(seconds: float) -> str:
@@ -124,12 +141,13 @@ def all_within(idle: dict[str, list[tuple[str, float]]], busy: dict[str, list[tu
 
 
 def contended(runs: dict[str, Callable[..., bool]], repeats: int | None, quick: bool, load: Callable[[], str], core: int = 0,
-              show: bool = False, reset: Callable[[], None] | None = None) -> bool:
+              show: bool = False, reset: Callable[[], None] | None = None, rounds: int = 1) -> bool:
     """Each benchmark idle, then with a spinner on ``core``; prints the side-by-side table.
 
     Returns True when every row is within 2x of idle. Each benchmark's idle and contended
     runs follow each other, so a change in the machine's other load hits one pair, not a side.
     ``reset()`` runs before each run (e.g. restores torch's thread count a benchmark changed).
+    ``rounds > 1`` repeats the (idle, contended) pair and keeps each row's fastest time per side.
     """
     reset = reset or (lambda: None)
     if not Spinner.available(core):
@@ -140,15 +158,17 @@ def contended(runs: dict[str, Callable[..., bool]], repeats: int | None, quick: 
 
     print(f"contended run: each benchmark idle, then with a pure-Python spin loop pinned to core {core}; torch threads {torch.get_num_threads()}; {load()}")
     for name, run in runs.items():
-        reset()
-        start = time.perf_counter()
-        idle[name], _ = run_rows(run, repeats, quick, show)
-        t_idle = time.perf_counter() - start
-        reset()
-        with Spinner(core):
-            start = time.perf_counter()
-            busy[name], _ = run_rows(run, repeats, quick, show)
-        print(f"  {name}: {len(idle[name])} rows, idle {t_idle:.1f} s, contended {time.perf_counter() - start:.1f} s; {load()}")
+        pairs: tuple[list, list] = ([], [])
+        spent = [0.0, 0.0]
+        for _ in range(rounds):
+            for side, spin in ((0, False), (1, True)):
+                reset()
+                with Spinner(core) if spin else contextlib.nullcontext():
+                    start = time.perf_counter()
+                    pairs[side].append(run_rows(run, repeats, quick, show)[0])
+                    spent[side] += time.perf_counter() - start
+        idle[name], busy[name] = fastest(pairs[0]), fastest(pairs[1])
+        print(f"  {name}: {len(idle[name])} rows, idle {spent[0]:.1f} s, contended {spent[1]:.1f} s ({rounds} round(s)); {load()}")
         if not idle[name]:
             print(f"  {name}: records no rows (add bench.contention.record calls to it)")
     print()

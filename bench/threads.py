@@ -6,7 +6,7 @@ The evidence behind the ``threads:`` default (:mod:`deltacl.threads`). Paths (DE
 * daily update: ``RLSC.update`` with a day's 518 RF-feature rows (the Gram + one Cholesky);
 * learn_one: ``RFRLSC.learn_one`` of one raw window (median over the stream);
 * predict 1 / predict 2072: ``RFRLSC.predict`` of one window / of 8 test repetitions;
-* selection: ``selection=fast`` for RF-RLSC (8 x 8 grid, 5 folds) on the fast path;
+* selection: ``selection=fast`` for RF-RLSC (8 x 8 grid, 5 folds; ``--quick``: 8 x 3) on the fast path;
 * filtering: the zero-phase chain on one 70 s block of 64 channels (a DELTA day has
   280,000 samples in 2 s clips; ``--quick``: 35 s);
 * MLP fit (20 epochs) and random forest fit (100 trees) on the 518 windows;
@@ -100,7 +100,7 @@ def predict_batch() -> Callable[[], float]:
     return _timer(lambda: model.predict(x))
 
 
-def selection() -> Callable[[], float]:
+def selection(quick: bool = False) -> Callable[[], float]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
@@ -109,6 +109,8 @@ def selection() -> Callable[[], float]:
 
     node = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "selection" / "fast.yaml")
     node.threads = None  # the count under test, not the config's
+    if quick:  # 8 lambdas x 3 gammas
+        node.grids.rf_rlsc.gamma = {"geomspace": [5.0e-4, 50.0, 3]}
     sel = instantiate(node)
     x, y, reps, _ = calibration_split("random")
     base = {"lam": 0.01, "gamma": 0.5, "n_features": 500, "seed": 0, "forgetting": 1.0}
@@ -167,7 +169,7 @@ def cases(quick: bool) -> dict[str, tuple[Case, int]]:
         "learn_one (RF-RLSC, one window)": (learn_one, 300),
         "predict 1 window (RF-RLSC)": (predict_one, 300),
         "predict 2072 windows (RF-RLSC)": (predict_batch, 5 * few),
-        "selection=fast (RF-RLSC 8x8, 5 folds)": (selection, 1 if quick else 3),
+        f"selection=fast (RF-RLSC 8x{3 if quick else 8}, 5 folds)": (lambda: selection(quick), 1 if quick else 3),
         f"zero-phase filter ({35 if quick else 70} s x 64 ch)": (lambda: filtering(35.0 if quick else 70.0), few),
         "MLP fit (20 epochs)": (mlp_fit, 1 if quick else 3),
         "random forest fit (100 trees)": (forest_fit, 1 if quick else 3),

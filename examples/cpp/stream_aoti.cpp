@@ -93,6 +93,8 @@ struct TempPackage {
 };
 
 int run(const Options& opt) {
+  // 1 by default (deltacl's thread policy, deltacl/threads.py): a tick's matrices are too small
+  // for a second thread, and a shared pool stalls when another process holds a core.
   at::set_num_threads(opt.threads);
   const std::string bytes = verified_controller_bytes(opt.controller, opt.verify);
   const TempPackage package(bytes);

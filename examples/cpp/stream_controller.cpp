@@ -52,6 +52,8 @@ std::vector<std::string> class_names_of(const torch::jit::Module& module) {
 }
 
 int run(const Options& opt) {
+  // 1 by default (deltacl's thread policy, deltacl/threads.py): a tick's matrices are too small
+  // for a second thread, and a shared pool stalls when another process holds a core.
   at::set_num_threads(opt.threads);
   torch::jit::Module module;
   const std::string bytes = verified_controller_bytes(opt.controller, opt.verify);
