@@ -1,9 +1,10 @@
 """How many torch threads deltacl's hot paths use: one policy, set in one place (``threads:``).
 
 Every hot path works on small matrices (a day's Gram is 500 x 500, one window is 1 x 64, the
-selection's ``eigh`` is ~400 x 400): a second intra-op thread gains at most ~1.5x on an idle
-2-core machine, and with one other busy process on one of the cores torch's pool waits for
-its stalled thread at every parallel region, 10-100x slower (``python -m bench threads``
+selection's ``eigh`` is ~400 x 400): a second intra-op thread gains at most ~1.5x on a quiet
+2-core machine (issue 13's figures) and nothing on a shared one, while with one other busy
+process on one of the cores torch's pool waits for its stalled thread at every parallel
+region, 10-100x slower (``python -m bench threads``
 measures each path with 1 and 2 threads, idle and contended; the README has the table).
 So the default is one thread for everything; ``threads: N`` (``N >= 1``) changes it.
 
@@ -13,6 +14,7 @@ The config key (``conf/config.yaml``):
   whose keys are :data:`PATHS` (missing keys take ``default``).
 * ``threads: null`` — leave torch's setting alone (what the process was started with, e.g.
   ``OMP_NUM_THREADS``).
+* on the command line: ``threads=2``, ``threads.selection=2``, ``threads=null``.
 * ``selection.threads`` (older configs) still works: a number there overrides the policy's
   ``selection`` count for that selection; the shipped selection configs leave it ``null``.
 
@@ -23,7 +25,8 @@ around each search (restored after). Nothing else in the library changes thread 
 learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly runs with the
 caller's setting (call ``torch.set_num_threads(1)`` yourself, or use ``with
 ThreadPolicy().applied():``). Inter-op threads (``torch.set_num_interop_threads``) are not
-touched: deltacl starts no inter-op work (no ``torch.jit.fork``), so that pool stays empty.
+touched: deltacl calls no inter-op API (``torch.jit.fork``, ``at::launch``), so the lazily
+created inter-op pool is never started by it.
 
 The exported controller runs in its host: a C++ host should call ``at::set_num_threads(1)``
 before the first tick (``examples/cpp`` does, ``--threads`` changes it); a Python host
