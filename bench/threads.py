@@ -169,9 +169,9 @@ def cases(quick: bool) -> dict[str, tuple[Case, int]]:
         "learn_one (RF-RLSC, one window)": (learn_one, 300),
         "predict 1 window (RF-RLSC)": (predict_one, 300),
         "predict 2072 windows (RF-RLSC)": (predict_batch, 5 * few),
-        f"selection=fast (RF-RLSC 8x{3 if quick else 8}, 5 folds)": (lambda: selection(quick), 1 if quick else 3),
+        f"selection=fast (RF-RLSC 8x{3 if quick else 8}, 5 folds)": (lambda: selection(quick), 1),  # 2 threads on a busy machine: ~80 s each
         f"zero-phase filter ({35 if quick else 70} s x 64 ch)": (lambda: filtering(35.0 if quick else 70.0), few),
-        "MLP fit (20 epochs)": (mlp_fit, 1 if quick else 3),
+        "MLP fit (20 epochs)": (mlp_fit, 1 if quick else 2),
         "random forest fit (100 trees)": (forest_fit, 1 if quick else 3),
         "controller tick (scripted, float32)": (controller_tick, 300),
     }
