@@ -20,6 +20,10 @@ export:            # TorchScript controller(s) at the end of the run (needs chec
   dtype: float32   # float32 (the device) | float64 (parity checks)
   fault_limit: 1.0e+5   # |sample| above this (recording units, e.g. the ADC full scale) is a fault: held, counted, safe gesture
   safe_gesture: 0       # label index or class name the hand falls back to while the window holds a fault
+cache:             # the feature cache: each subject's filtered RMS windows, reused by later runs (deltacl/signal/feature_cache.py)
+  features: true   # false: filter every recording on every run
+  dir: null        # null: <dataset.cache_dir>/features when the dataset sets one, else $DELTACL_CACHE/features or ~/.cache/deltacl/features
+  max_gb: 5.0      # the folder is bounded: least recently used entries are removed first
 
 hydra:
   run:

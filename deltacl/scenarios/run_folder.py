@@ -53,10 +53,11 @@ from deltacl.errors import DeltaclError
 #: Top-level config keys that do not change any result row, checkpoint or selection:
 #: ``progress`` (a progress bar), ``logger`` (TensorBoard events are a view of the rows),
 #: ``export`` (controllers are rebuilt from the checkpoints at the end of every run, whatever
-#: was done before) and ``hydra`` (where and how Hydra runs the job). ``checkpoints`` is NOT
+#: was done before), ``hydra`` (where and how Hydra runs the job) and ``cache`` (the feature
+#: cache returns the windows it would compute). ``checkpoints`` is NOT
 #: run-only: a resumed run with ``checkpoints=true`` would lack the checkpoints of the units
 #: done without them.
-RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra")
+RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra", "cache")
 #: Version of the run folder's layout (part file names, fingerprint contents). A folder of
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).

@@ -37,6 +37,7 @@ from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
 from deltacl.scenarios.store import ResultRow, ResultStore, StreamFacts, UnitKey, order_groups
 from deltacl.signal.chain import SignalChain
+from deltacl.signal.feature_cache import subject_features
 
 
 @dataclass
@@ -56,6 +57,8 @@ class StudyConfig:
     #: the learner's configured constructor arguments it starts from
     selection: Any = None
     base_params: dict = field(default_factory=dict)
+    #: a :class:`~deltacl.signal.feature_cache.FeatureCache` (``None``: filter every recording)
+    feature_cache: Any = None
 
     @property
     def learner_name(self) -> str:
@@ -109,7 +112,8 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
     for subject in subjects:
-        recordings = dataset.load_subject(subject)
+        loaded = subject_features(dataset, subject, chain, config.feature_cache)  # days from the feature cache, or loaded
+        recordings = loaded.infos
         check_days_consistent(recordings)
         n_classes = recordings[0].n_classes
         groups = order_groups(scenario.orders_for(len(recordings)))
@@ -119,7 +123,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         bar.update(len(units) - len(pending))
         if not pending:
             continue
-        days = [DaySplits.from_windows(chain.features(rec), scenario.calibration_repetitions, n_classes) for rec in recordings]
+        days = [DaySplits.from_windows(w, scenario.calibration_repetitions, n_classes) for w in loaded.windows()]
         # the config-based estimate (app.py) again, with this subject's sizes (joint fits every calibration split)
         check_memory(make_learner(), int(days[0].windows.features.shape[1]), sum(int(d.calibration_mask.sum()) for d in days))
         signal_meta = {
@@ -128,7 +132,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
             "n_channels": recordings[0].n_channels,
             "class_names": list(recordings[0].class_names),
         }
-        del recordings
+        del loaded, recordings
         save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
         window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
         facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)

@@ -4,7 +4,7 @@
 key in one place, before any data is read or generated: the scenario is there, no ``???``
 value is left, scenario against dataset sizes, the normalization source, the export settings,
 the signal chain (and its band edges when the dataset's rate is configured), the learner class
-and its hyperparameters, the estimated memory, the model selection. :meth:`Study.run` then
+and its hyperparameters, the estimated memory, the model selection, the feature cache. :meth:`Study.run` then
 takes the run folder (one owner, the fingerprint of the settings and of the recordings, the
 config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
 (:func:`deltacl.scenarios.runner.run_study`), and exports controllers when configured.
@@ -45,6 +45,7 @@ from deltacl.scenarios.experiences import NormSource
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
 from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
+from deltacl.signal.feature_cache import CacheStats, FeatureCache, cache_from_config
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,8 @@ class Study:
     checkpoints: bool
     export: ExportSettings
     configured_rate: tuple[float, float] | None
+    #: ``cache.*``: a :class:`~deltacl.signal.feature_cache.FeatureCache`, ``None`` when off
+    feature_cache: FeatureCache | None = None
 
     def make_learner(self, **params: Any) -> Learner:
         """A fresh learner: the configured arguments, ``params`` (e.g. selected values) over them."""
@@ -102,6 +105,7 @@ class Study:
         return StudyConfig(
             learner_cls=self.learner_cls, norm_source=self.norm_source.value, seed=self.seed, progress=self.progress,
             checkpoints=self.checkpoints, selection=self.selection, base_params=dict(self.base_params),
+            feature_cache=self.feature_cache,
         )
 
     def run(self, run_dir: str | Path, on_accepted: Callable[[Path], None] | None = None, verbose: bool = True) -> dict:
@@ -142,6 +146,7 @@ class Study:
             logger.close()
         if verbose:
             print(per_day_table(summary))
+            print(CacheStats().line(None) if self.feature_cache is None else self.feature_cache.stats.line(self.feature_cache.folder))
         if self.export.enabled:
             export_controllers(run_dir, self.export)
         if verbose:
@@ -184,6 +189,7 @@ def build_study(cfg: DictConfig) -> Study:
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
     make_logger = build("logger", cfg.logger)
+    feature_cache = cache_from_config(cfg)  # cache.features, cache.dir, cache.max_gb
     return Study(
         config=cfg,
         make_dataset=lambda: build("dataset", cfg.dataset),
@@ -199,6 +205,7 @@ def build_study(cfg: DictConfig) -> Study:
         checkpoints=bool(cfg.checkpoints),
         export=export,
         configured_rate=None if fs is None or powerline is None else (float(fs), float(powerline)),
+        feature_cache=feature_cache,
     )
 
 
