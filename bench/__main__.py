@@ -24,6 +24,8 @@ BENCHMARKS: dict[str, str] = {
     "selection": "bench.selection",
     "study": "bench.study",
     "selection_study": "bench.selection_study",
+    "e2e": "bench.e2e",
+    "sweep": "bench.sweep",
 }
 
 

@@ -28,6 +28,8 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,6 +146,8 @@ class Study:
             summary = run_study(dataset, self.chain, self.make_learner, self.scenario, run_dir, self.study_config(), logger)
         finally:
             logger.close()
+        if self.feature_cache is not None:  # what the cache did in this run (hits, misses, seconds): the benchmarks read it
+            atomic_write_text(run_dir / "feature_cache.json", json.dumps(dataclasses.asdict(self.feature_cache.stats), sort_keys=True))
         if verbose:
             print(per_day_table(summary))
             print(CacheStats().line(None) if self.feature_cache is None else self.feature_cache.stats.line(self.feature_cache.folder))

@@ -57,6 +57,7 @@ import json
 import math
 import os
 import sys
+import time
 import warnings
 from dataclasses import dataclass
 from functools import lru_cache
@@ -109,6 +110,8 @@ class CacheStats:
     days_computed: int = 0
     corrupt: int = 0
     write_failed: bool = False
+    read_s: float = 0.0  # wall time spent looking entries up and reading them
+    filter_s: float = 0.0  # wall time spent computing the windows of missed subjects
 
     def line(self, folder: Path | None) -> str:
         """One line for the end of a run."""
@@ -117,7 +120,7 @@ class CacheStats:
         if self.hits + self.misses == 0:
             return f"feature cache ({folder}): not used (no subject left to compute)"
         text = f"feature cache ({folder}): {self.days_read} recording(s) read from the cache, {self.days_computed} filtered"
-        text += f" ({self.hits} subject(s) hit, {self.misses} missed)"
+        text += f" ({self.hits} subject(s) hit, {self.misses} missed; {self.read_s:.2f} s reading, {self.filter_s:.2f} s filtering)"
         if self.corrupt:
             text += f"; {self.corrupt} corrupt entr{'y' if self.corrupt == 1 else 'ies'} recomputed"
         if self.write_failed:
@@ -220,10 +223,11 @@ class SubjectDays:
     def windows(self) -> list[WindowFeatures]:
         """``(n_d, channels)`` float64 windows of every day (:meth:`SignalChain.features`)."""
         if self._windows is None:
+            started = time.perf_counter()
             self._windows = [self._chain.features(rec) for rec in self._recordings]
             self._recordings = None  # the raw EMG is no longer needed
             if self._store is not None:
-                self._store(self._windows, self.infos)
+                self._store(self._windows, self.infos, time.perf_counter() - started)
         return self._windows
 
 
@@ -237,29 +241,33 @@ def subject_features(dataset: Any, subject: str, chain: SignalChain, cache: Feat
     if cache is None:
         recordings = dataset.load_subject(subject)
         return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain)
+    started = time.perf_counter()
     before = _file_identity(dataset, subject, cache.dataset_config)
     if before is not None:
         key = cache.key(before, chain, dataset)
     hit = cache.read(key) if before is not None else None
     if hit is not None:
-        return _count_hit(cache, hit)
+        return _count_hit(cache, hit, started)
     recordings = dataset.load_subject(subject)
     if before is None:
+        started = time.perf_counter()
         key = cache.key({"content": [content_fingerprint(rec) for rec in recordings]}, chain, dataset)
         hit = cache.read(key)
         if hit is not None:
-            return _count_hit(cache, hit)
+            return _count_hit(cache, hit, started)
 
-    def store(windows: list[WindowFeatures], infos: list[RecordingInfo]) -> None:
+    def store(windows: list[WindowFeatures], infos: list[RecordingInfo], seconds: float) -> None:
         cache.stats.misses += 1
         cache.stats.days_computed += len(windows)
+        cache.stats.filter_s += seconds
         if before is None or _file_identity(dataset, subject, cache.dataset_config) == before:  # unchanged while read
             cache.write(key, windows, infos)
 
     return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain, store=store)
 
 
-def _count_hit(cache: FeatureCache, entry) -> SubjectDays:
+def _count_hit(cache: FeatureCache, entry, started: float) -> SubjectDays:
+    cache.stats.read_s += time.perf_counter() - started
     cache.stats.hits += 1
     cache.stats.days_read += len(entry[0])
     return SubjectDays(entry[1], windows=entry[0])
