@@ -142,6 +142,8 @@ class Study:
         from deltacl.report.table import per_day_table
 
         logger = self.make_logger(run_dir=run_dir)
+        if self.feature_cache is not None:
+            self.feature_cache.stats = CacheStats()  # this run's hits and misses (a Study may run more than once)
         try:
             summary = run_study(dataset, self.chain, self.make_learner, self.scenario, run_dir, self.study_config(), logger)
         finally:
