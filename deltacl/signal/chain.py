@@ -192,7 +192,7 @@ class SignalChain:
 
     def check(self, fs: float, powerline: float | None) -> None:
         """Raise the :class:`ConfigError` a recording at ``fs`` / ``powerline`` would meet, before any work."""
-        self.filter_for(fs, powerline)
+        _design(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), check_only=True)  # no scipy
         self.window_samples(fs)
 
     def _mains(self, powerline: float | None) -> float | None:
@@ -297,10 +297,11 @@ def _finite_positive(name: str, value: object, expected: str) -> float:
     return float(value)
 
 
-def _design(q: float | None, low: float, high: float | None, order: int, fs: float, powerline: float | None) -> np.ndarray:
-    parts = [design_notch(powerline, q, fs)] if q is not None else []
-    parts.append(design_bandpass(low, high, order, fs))
-    return cascade(*parts)
+def _design(q: float | None, low: float, high: float | None, order: int, fs: float, powerline: float | None, check_only: bool = False) -> np.ndarray | None:
+    """The cascade; ``check_only``: raise what designing it would, design nothing."""
+    parts = [design_notch(powerline, q, fs, check_only=check_only)] if q is not None else []
+    parts.append(design_bandpass(low, high, order, fs, check_only=check_only))
+    return None if check_only else cascade(*parts)
 
 
 @lru_cache(maxsize=16)

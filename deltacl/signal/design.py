@@ -18,7 +18,6 @@ Example:
 from __future__ import annotations
 
 import numpy as np
-import scipy.signal
 
 from deltacl.errors import ConfigError
 
@@ -27,27 +26,37 @@ from deltacl.errors import ConfigError
 CHAIN = "preprocessing.chain"
 
 
-def design_notch(freq: float, quality: float, fs: float, freq_key: str = "dataset.powerline", quality_key: str = f"{CHAIN}.notch_quality") -> np.ndarray:
-    """``(1, 6)`` SOS of a second-order IIR notch at ``freq`` Hz (``scipy.signal.iirnotch``)."""
+def design_notch(freq: float, quality: float, fs: float, freq_key: str = "dataset.powerline", quality_key: str = f"{CHAIN}.notch_quality", check_only: bool = False) -> np.ndarray | None:
+    """``(1, 6)`` SOS of a second-order IIR notch at ``freq`` Hz (``scipy.signal.iirnotch``);
+    ``check_only``: only raise what the design would (``None``, no scipy import)."""
     if not 0 < freq < fs / 2:
         raise ConfigError(freq_key, f"a notch (mains) frequency in (0, fs/2 = {fs / 2} Hz), or no notch ({quality_key}=null)", freq)
     if isinstance(quality, bool) or not 0 < quality < float("inf"):
         raise ConfigError(quality_key, "a finite quality factor > 0 (null disables the notch)", quality)
+    if check_only:
+        return None
+    import scipy.signal  # here, not at import: a run whose windows come from the feature cache designs no filter
+
     b, a = scipy.signal.iirnotch(freq, quality, fs=fs)
     return scipy.signal.tf2sos(b, a)
 
 
-def design_bandpass(low: float, high: float | None, order: int, fs: float, key: str = f"{CHAIN}.band") -> np.ndarray:
+def design_bandpass(low: float, high: float | None, order: int, fs: float, key: str = f"{CHAIN}.band", check_only: bool = False) -> np.ndarray | None:
     """SOS of a Butterworth band-pass ``low``-``high`` Hz (``(order, 6)``), or of a high-pass at
-    ``low`` Hz when ``high`` is ``None`` (``(ceil(order / 2), 6)``), by ``scipy.signal.butter``."""
+    ``low`` Hz when ``high`` is ``None`` (``(ceil(order / 2), 6)``), by ``scipy.signal.butter``;
+    ``check_only``: only raise what the design would (``None``)."""
     if isinstance(low, bool) or not 0 < low < fs / 2:
         raise ConfigError(f"{key}_low", f"a lower band edge in (0, fs/2 = {fs / 2} Hz)", low)
     if isinstance(order, bool) or int(order) != order or order < 1:
         raise ConfigError(f"{key}_order", "an integer filter order >= 1", order)
+    if high is not None and (isinstance(high, bool) or not high < fs / 2):
+        raise ConfigError(f"{key}_high", f"a band edge below Nyquist (fs/2 = {fs / 2} Hz)", high)
+    if high is not None and not low < high:
+        raise ConfigError(f"{key}_low", f"a lower edge below the upper edge ({high} Hz)", low)
+    if check_only:
+        return None
+    import scipy.signal
+
     if high is None:
         return scipy.signal.butter(int(order), low, btype="highpass", fs=fs, output="sos")
-    if isinstance(high, bool) or not high < fs / 2:
-        raise ConfigError(f"{key}_high", f"a band edge below Nyquist (fs/2 = {fs / 2} Hz)", high)
-    if not low < high:
-        raise ConfigError(f"{key}_low", f"a lower edge below the upper edge ({high} Hz)", low)
     return scipy.signal.butter(int(order), [low, high], btype="bandpass", fs=fs, output="sos")

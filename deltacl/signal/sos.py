@@ -19,7 +19,6 @@ from __future__ import annotations
 from typing import Optional, Tuple
 
 import numpy as np
-import scipy.signal
 import torch
 from torch import nn
 
@@ -28,6 +27,8 @@ from torch import nn
 
 def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One-step ``(A (S,S), B (S,), C (S,), D scalar)`` of the cascade, by probing sosfilt."""
+    import scipy.signal  # lazy: a run whose windows come from the feature cache builds no filter (start-up)
+
     n_sections = sos.shape[0]
     size = 2 * n_sections
     a = np.empty((size, size))
@@ -51,6 +52,7 @@ class SOSFilter(nn.Module):
             batches; the controller uses its hop, so one tick is one block).
 
     Example:
+        >>> import scipy.signal
         >>> sos = scipy.signal.butter(4, [20, 450], btype="bandpass", fs=2000, output="sos")
         >>> filt = SOSFilter(sos)
         >>> x = torch.randn(1000, 3, dtype=torch.float64)
@@ -88,6 +90,8 @@ class SOSFilter(nn.Module):
         self.register_buffer("observe", torch.from_numpy(observe))
         self.register_buffer("inject", torch.from_numpy(inject))
         self.register_buffer("powers", torch.from_numpy(powers))
+        import scipy.signal
+
         zi = scipy.signal.sosfilt_zi(sos).reshape(-1)
         self.register_buffer("steady_state", torch.from_numpy(zi))
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))

@@ -10,7 +10,6 @@ its numbers are listed in :mod:`deltacl.data.synthetic`.
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from deltacl.data.synthetic.anatomy import TONIC, Shift, Subject, day_shift, subject_model
 from deltacl.data.synthetic.config import STREAM_ENVELOPE, STREAM_MEASUREMENT, STREAM_SOURCES, SyntheticConfig, day_rng, lsb_uv
@@ -39,6 +38,7 @@ def _gain_matrix(cfg: SyntheticConfig, subj: Subject, shift: Shift) -> np.ndarra
 
 def _emg_sos(fl: float, fh: float, fs: float) -> np.ndarray:
     """Shwedyk EMG shaping filter + 20 Hz high-pass + anti-alias low-pass, as SOS sections."""
+    from scipy import signal  # only when generating: scipy.signal costs a run ~1 s of start-up
 
     def warp(f: float) -> float:  # pre-warp so the digital corners land at f
         return 2 * fs * np.tan(np.pi * f / fs)
@@ -53,6 +53,7 @@ def _emg_sos(fl: float, fh: float, fs: float) -> np.ndarray:
 
 def _sources(cfg: SyntheticConfig, subj: Subject, shift: Shift, subject: int, day: int) -> np.ndarray:
     """(S, n) float32 unit-RMS EMG-spectrum noise, one row per sub-source."""
+    from scipy import signal
     rng = day_rng(cfg, subject, day, STREAM_SOURCES)
     k = cfg.sources_per_muscle
     warm = int(0.2 * cfg.fs)  # filter settling, discarded
