@@ -230,3 +230,25 @@ def test_a_study_through_the_cache_gives_the_rows_of_an_uncached_one(compose, tm
     assert plain == cold == warm
     resumed, out = run("cold", "cache.features=false")  # the cache settings are not results: the folder accepts the run
     assert resumed == cold
+
+
+WARM_RUN = """
+import sys
+from hydra import compose, initialize_config_dir
+from deltacl.app import config_dir
+from deltacl.scenarios.study import build_study
+with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+    cfg = compose(config_name="config", overrides=sys.argv[2:])
+build_study(cfg).run(sys.argv[1], verbose=False)
+print(sorted(m for m in ("scipy.signal", "torchmetrics") if m in sys.modules))
+"""
+
+
+def test_a_warm_run_imports_neither_scipy_signal_nor_torchmetrics(compose, tmp_path):
+    import subprocess
+    import sys
+
+    overrides = ["+scenario=days", *TINY, "logger=none", "progress=false", "checkpoints=false", f"dataset.cache_dir={tmp_path / 'data'}"]
+    build_study(compose(overrides)).run(tmp_path / "cold", verbose=False)  # fills the cache
+    out = subprocess.run([sys.executable, "-c", WARM_RUN, str(tmp_path / "warm"), *overrides], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"  # the filter design and the torchmetrics Metric are imported only when used
