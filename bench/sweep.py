@@ -9,7 +9,7 @@ The command (one fresh process, as a user types it)::
 
 Each job writes ``feature_cache.json`` (hits, misses, ``read_s``, ``filter_s``); the share is
 their sum over the jobs divided by the workers' time (wall x 2). Target: <= 10 % with the cache
-warm. The data are generated once before the timings (untimed). ``--quick``: 3 subjects.
+warm. The data are generated once before the timings (untimed). ``--quick``: 2 subjects.
 ``python -m bench sweep`` or ``python -m bench.sweep [--quick] [--subjects N]``.
 """
 
@@ -50,7 +50,7 @@ def run(repeats: int | None = None, quick: bool = False, n_subjects: int | None 
     from bench.e2e import load_line
     from deltacl.data.synthetic import SyntheticDelta
 
-    n_subjects = n_subjects or (3 if quick else 25)
+    n_subjects = n_subjects or (2 if quick else 25)
     print(load_line())
     started = time.perf_counter()
     SyntheticDelta(n_subjects=n_subjects, n_days=N_DAYS)  # the jobs' data set (same config digest), generated once
