@@ -35,6 +35,8 @@ BENCHMARKS: dict[str, str] = {
     "study": "bench.study",
     "selection_study": "bench.selection_study",
     "threads": "bench.threads",
+    "e2e": "bench.e2e",
+    "sweep": "bench.sweep",
 }
 #: what ``--contended`` runs when no name is given
 CONTENDED = ("update", "predict", "controller", "selection")

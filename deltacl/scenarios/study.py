@@ -4,9 +4,9 @@
 key in one place, before any data is read or generated: the scenario is there, no ``???``
 value is left, scenario against dataset sizes, the normalization source, the export settings,
 the signal chain (and its band edges when the dataset's rate is configured), the learner class
-and its hyperparameters, the estimated memory, the model selection, the thread policy
-(``threads:``, :mod:`deltacl.threads`). :meth:`Study.run` then, with the policy's torch
-thread count (restored after), takes the run folder (one owner, the fingerprint of the
+and its hyperparameters, the estimated memory, the model selection, the feature cache, the
+thread policy (``threads:``, :mod:`deltacl.threads`). :meth:`Study.run` then, with the policy's
+torch thread count (restored after), takes the run folder (one owner, the fingerprint of the
 settings and of the recordings, the config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
 (:func:`deltacl.scenarios.runner.run_study`), and exports controllers when configured.
 
@@ -29,6 +29,8 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +49,7 @@ from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check
 from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
 from deltacl.threads import DEFAULT_THREADS, ThreadPolicy
+from deltacl.signal.feature_cache import CacheStats, FeatureCache, cache_from_config
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,8 @@ class Study:
     export: ExportSettings
     configured_rate: tuple[float, float] | None
     threads: ThreadPolicy = field(default_factory=ThreadPolicy)
+    #: ``cache.*``: a :class:`~deltacl.signal.feature_cache.FeatureCache`, ``None`` when off
+    feature_cache: FeatureCache | None = None
 
     def make_learner(self, **params: Any) -> Learner:
         """A fresh learner: the configured arguments, ``params`` (e.g. selected values) over them."""
@@ -108,6 +113,7 @@ class Study:
         return StudyConfig(
             learner_cls=self.learner_cls, norm_source=self.norm_source.value, seed=self.seed, progress=self.progress,
             checkpoints=self.checkpoints, selection=self.selection, base_params=dict(self.base_params),
+            feature_cache=self.feature_cache,
         )
 
     def run(self, run_dir: str | Path, on_accepted: Callable[[Path], None] | None = None, verbose: bool = True) -> dict:
@@ -143,12 +149,17 @@ class Study:
         from deltacl.report.table import per_day_table
 
         logger = self.make_logger(run_dir=run_dir)
+        if self.feature_cache is not None:
+            self.feature_cache.stats = CacheStats()  # this run's hits and misses (a Study may run more than once)
         try:
             summary = run_study(dataset, self.chain, self.make_learner, self.scenario, run_dir, self.study_config(), logger)
         finally:
             logger.close()
+        if self.feature_cache is not None:  # what the cache did in this run (hits, misses, seconds): the benchmarks read it
+            atomic_write_text(run_dir / "feature_cache.json", json.dumps(dataclasses.asdict(self.feature_cache.stats), sort_keys=True))
         if verbose:
             print(per_day_table(summary))
+            print(CacheStats().line(None) if self.feature_cache is None else self.feature_cache.stats.line(self.feature_cache.folder))
         if self.export.enabled:
             export_controllers(run_dir, self.export)
         if verbose:
@@ -194,6 +205,7 @@ def build_study(cfg: DictConfig) -> Study:
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
     make_logger = build("logger", cfg.logger)
+    feature_cache = cache_from_config(cfg)  # cache.features, cache.dir, cache.max_gb
     return Study(
         config=cfg,
         make_dataset=lambda: build("dataset", cfg.dataset),
@@ -210,6 +222,7 @@ def build_study(cfg: DictConfig) -> Study:
         export=export,
         configured_rate=None if fs is None or powerline is None else (float(fs), float(powerline)),
         threads=threads,
+        feature_cache=feature_cache,
     )
 
 
