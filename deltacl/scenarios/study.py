@@ -4,9 +4,10 @@
 key in one place, before any data is read or generated: the scenario is there, no ``???``
 value is left, scenario against dataset sizes, the normalization source, the export settings,
 the signal chain (and its band edges when the dataset's rate is configured), the learner class
-and its hyperparameters, the estimated memory, the model selection. :meth:`Study.run` then
-takes the run folder (one owner, the fingerprint of the settings and of the recordings, the
-config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
+and its hyperparameters, the estimated memory, the model selection, the feature cache, the
+thread policy (``threads:``, :mod:`deltacl.threads`). :meth:`Study.run` then, with the policy's
+torch thread count (restored after), takes the run folder (one owner, the fingerprint of the
+settings and of the recordings, the config record: :mod:`deltacl.scenarios.run_folder`), builds the dataset, runs every stream
 (:func:`deltacl.scenarios.runner.run_study`), and exports controllers when configured.
 
 Used by ``python -m deltacl`` (:func:`deltacl.app.run`), the benchmarks and the tests.
@@ -28,8 +29,10 @@ Example:
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -45,6 +48,8 @@ from deltacl.scenarios.experiences import NormSource
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
 from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
+from deltacl.threads import DEFAULT_THREADS, ThreadPolicy
+from deltacl.signal.feature_cache import CacheStats, FeatureCache, cache_from_config
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,9 @@ class Study:
         make_logger: ``make_logger(run_dir=...)`` -> a :class:`~deltacl.loggers.base.Logger`.
         configured_rate: ``(fs, powerline)`` when the dataset config gives both (checked against
             the chain already), else ``None`` (read from the data, checked by :meth:`run`).
+        threads: the torch thread count per hot path (``threads:``); :meth:`run` applies
+            ``threads.count("default")`` around the whole run, the selection its ``selection``
+            count around each search.
     """
 
     config: DictConfig
@@ -92,6 +100,9 @@ class Study:
     checkpoints: bool
     export: ExportSettings
     configured_rate: tuple[float, float] | None
+    threads: ThreadPolicy = field(default_factory=ThreadPolicy)
+    #: ``cache.*``: a :class:`~deltacl.signal.feature_cache.FeatureCache`, ``None`` when off
+    feature_cache: FeatureCache | None = None
 
     def make_learner(self, **params: Any) -> Learner:
         """A fresh learner: the configured arguments, ``params`` (e.g. selected values) over them."""
@@ -102,16 +113,18 @@ class Study:
         return StudyConfig(
             learner_cls=self.learner_cls, norm_source=self.norm_source.value, seed=self.seed, progress=self.progress,
             checkpoints=self.checkpoints, selection=self.selection, base_params=dict(self.base_params),
+            feature_cache=self.feature_cache,
         )
 
     def run(self, run_dir: str | Path, on_accepted: Callable[[Path], None] | None = None, verbose: bool = True) -> dict:
         """Take the run folder, build the dataset, run the study; returns the summary.
 
         ``on_accepted(run_dir)`` runs once the folder accepted this run (the app writes Hydra's
-        record there); ``verbose`` prints the per-day table and the run folder.
+        record there); ``verbose`` prints the per-day table and the run folder. Torch's thread
+        count is the policy's ``default`` inside (restored on return: :mod:`deltacl.threads`).
         """
         run_dir = Path(run_dir)
-        with RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
+        with self.threads.applied("default"), RunFolderLock(run_dir):  # one process per run folder; the kernel drops it if this one dies
             dataset = self._take(run_dir)
             if on_accepted is not None:
                 on_accepted(run_dir)
@@ -136,12 +149,17 @@ class Study:
         from deltacl.report.table import per_day_table
 
         logger = self.make_logger(run_dir=run_dir)
+        if self.feature_cache is not None:
+            self.feature_cache.stats = CacheStats()  # this run's hits and misses (a Study may run more than once)
         try:
             summary = run_study(dataset, self.chain, self.make_learner, self.scenario, run_dir, self.study_config(), logger)
         finally:
             logger.close()
+        if self.feature_cache is not None:  # what the cache did in this run (hits, misses, seconds): the benchmarks read it
+            atomic_write_text(run_dir / "feature_cache.json", json.dumps(dataclasses.asdict(self.feature_cache.stats), sort_keys=True))
         if verbose:
             print(per_day_table(summary))
+            print(CacheStats().line(None) if self.feature_cache is None else self.feature_cache.stats.line(self.feature_cache.folder))
         if self.export.enabled:
             export_controllers(run_dir, self.export)
         if verbose:
@@ -172,6 +190,9 @@ def build_study(cfg: DictConfig) -> Study:
         check_export_settings(export.setting, export.n_vote, export.dtype, scenario.settings, export.fault_limit, export.safe_gesture)
     chain = build("preprocessing.chain", cfg.preprocessing.chain)
     selection = None if cfg.selection.name == "none" else build("selection", cfg.selection)
+    threads = ThreadPolicy.from_config(cfg.get("threads", DEFAULT_THREADS))  # older composed configs lack the key
+    if selection is not None and selection.threads is None:  # a number in selection.threads overrides the policy
+        selection.threads = threads.count("selection")
     learner_cls = learner_class(cfg.learner)
     params = base_params(cfg.learner)
     learner = construct("learner", cfg.learner.get("_target_"), lambda: learner_cls(**params))  # its constructor checks the values
@@ -184,6 +205,7 @@ def build_study(cfg: DictConfig) -> Study:
     if fs is not None and powerline is not None:  # datasets whose rate is configured up front
         chain.check(float(fs), float(powerline))  # raises on impossible band edges or windows
     make_logger = build("logger", cfg.logger)
+    feature_cache = cache_from_config(cfg)  # cache.features, cache.dir, cache.max_gb
     return Study(
         config=cfg,
         make_dataset=lambda: build("dataset", cfg.dataset),
@@ -199,6 +221,8 @@ def build_study(cfg: DictConfig) -> Study:
         checkpoints=bool(cfg.checkpoints),
         export=export,
         configured_rate=None if fs is None or powerline is None else (float(fs), float(powerline)),
+        threads=threads,
+        feature_cache=feature_cache,
     )
 
 
