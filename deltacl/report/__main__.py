@@ -1,15 +1,21 @@
 """``python -m deltacl.report <run folder>... [--out DIR]``: figures and tables from stored results.
 
-Reads ``results.csv``, ``summary.json`` and ``kpca/*.pt`` of every run folder given (or found
-below a folder, e.g. a multirun sweep), merges them, and writes PNG figures, Markdown/CSV
-tables and the same figures to TensorBoard under ``<out>/tensorboard``. Nothing is re-trained.
+Reads ``results.csv``, ``summary.json``, ``kpca/*.pt`` and ``selection/`` of every run folder
+given (or found below a folder, e.g. a multirun sweep), merges them, and writes PNG figures,
+Markdown/CSV tables and the same figures to TensorBoard under ``<out>/tensorboard``. Nothing
+is re-trained. The figures are independent and rendered by a pool of processes (``--workers``,
+default: one per core); the validation surface of every (subject, first day) search is drawn
+only with ``--selection-figures`` (hundreds of figures on a large sweep).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import sys
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -17,63 +23,120 @@ import torch
 from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import figures
+from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
 from deltacl.tensorfile import load_tensors
 
+#: kPCA points per figure at most (the same number from every day): the eigendecomposition
+#: costs n^3 (1200 points ~1 s, 2400 ~4-8 s); a run stores up to 400 windows per day
+KPCA_MAX_POINTS = 1200
 
-def write_report(paths: list[str], out: Path, kpca_gamma: float = 0.05) -> list[Path]:
-    """Write every figure and table the stored results allow; returns the files written."""
+
+@dataclass
+class ReportLog:
+    """Where the report's time went: ``steps``: step -> ``[count, seconds]`` in the order they
+    ran (``--timings FILE`` writes it as JSON), and the selection figures left out."""
+
+    steps: dict[str, list] = field(default_factory=dict)
+    selection_figures_skipped: int = 0
+
+    def add(self, step: str, seconds: float, count: int = 1) -> None:
+        entry = self.steps.setdefault(step, [0, 0.0])
+        entry[0] += count
+        entry[1] += seconds
+
+
+def write_report(
+    paths: list[str],
+    out: Path,
+    kpca_gamma: float = 0.05,
+    *,
+    selection_figures: bool = False,
+    workers: int | None = None,
+    tensorboard: bool = True,
+    kpca_max_points: int = KPCA_MAX_POINTS,
+    log: ReportLog | None = None,
+) -> list[Path]:
+    """Write every figure and table the stored results allow; returns the files written.
+
+    ``selection_figures``: also one validation-surface figure per stored search; ``workers``:
+    processes rendering figures (``None``: one per core, 1: in this process); ``tensorboard``:
+    the figures also as TensorBoard images (the PNG bytes, not rendered again).
+    """
+    log = ReportLog() if log is None else log
+    clock = time.perf_counter()
     results = load_results(paths)
+    log.add("load results.csv + summaries", time.perf_counter() - clock)
     out.mkdir(parents=True, exist_ok=True)
-    written: list[Path] = []
-    figs = {}
+    clock = time.perf_counter()
+    jobs, skipped = plan_figures(results, kpca_gamma, kpca_max_points, selection_figures)
+    log.add("read kpca samples + selection tables", time.perf_counter() - clock)
+    log.selection_figures_skipped += skipped
+    workers = pool_size(workers, len(jobs))
+    clock = time.perf_counter()
+    rendered = render_all(jobs, out, workers)
+    log.add(f"figures (wall, {workers} process{'es' if workers > 1 else ''})", time.perf_counter() - clock, len(jobs))
+    for r in rendered:
+        log.add(f"  figure: {r.kind}", r.seconds)
+    written = [out / f"{r.name}.png" for r in rendered if r.png is not None]
+    if tensorboard:
+        clock = time.perf_counter()
+        with PngImages(out / "tensorboard") as images:
+            for r in rendered:
+                if r.png is not None:
+                    images.add(f"report/{r.name}", r.png)
+        log.add("tensorboard images", time.perf_counter() - clock, len(written))
+    clock = time.perf_counter()
+    tables = write_tables(results, out)
+    log.add("tables", time.perf_counter() - clock, len(tables))
+    return written + tables
+
+
+def plan_figures(results, kpca_gamma: float, kpca_max_points: int, selection_figures: bool) -> tuple[list[FigureJob], int]:
+    """The figure jobs, every input read and checked here (a worker only draws), and the
+    number of selection figures left out (``selection_figures=False``)."""
+    jobs: dict[str, FigureJob] = {}
     per_day = results.per_day_rows()
-    # figures are built lazily (name -> function) so that each one is closed before the next
-    figs["accuracy_per_day"] = lambda: figures.per_day_boxplots(per_day, results.learners(), results.settings())
+    jobs["accuracy_per_day"] = FigureJob("accuracy_per_day", "accuracy_per_day", "per_day_boxplots", (per_day, results.learners(), results.settings()))
     if {RFRLSC.name, RLSC.name} <= set(results.learners()):
         diffs = figures.paired_difference(per_day, RFRLSC.name, RLSC.name)
         if diffs:
-            figs[f"{RFRLSC.name}_minus_{RLSC.name}"] = lambda: figures.difference_figure(diffs, RFRLSC.name, RLSC.name)
+            name = f"{RFRLSC.name}_minus_{RLSC.name}"
+            jobs[name] = FigureJob(name, "paired_difference", "difference_figure", (diffs, RFRLSC.name, RLSC.name))
     times = prediction_times(results.summaries)
     if times:
-        figs["prediction_time"] = lambda: figures.prediction_time_figure(times)
+        jobs["prediction_time"] = FigureJob("prediction_time", "prediction_time", "prediction_time_figure", (times,))
     for run in results.runs:
         for sample_path in sorted((run / "kpca").glob("*.pt")):
             name = f"kpca_{sample_path.stem}"
-            if name not in figs:
-                figs[name] = lambda p=sample_path: kpca(p, kpca_gamma)
+            if name not in jobs:
+                sample = figures.cap_sample(read_kpca_sample(sample_path), kpca_max_points)
+                jobs[name] = FigureJob(name, "kpca", "kpca_figure", (sample, kpca_gamma, sample.get("class_names"), f"subject {sample_path.stem}"))
+    skipped = 0
     for run in results.runs:
         for csv_path in sorted((run / "selection").glob("*.csv")):
-            rows = figures.read_csv(csv_path)
-            if not rows:
-                continue
             if csv_path.stem.endswith("__m_study"):
-                figs[f"m_study_{csv_path.stem[: -len('__m_study')]}"] = lambda r=rows, t=csv_path.stem: figures.m_study_figure(r, t)
+                rows = figures.read_csv(csv_path)
+                if rows:
+                    name = f"m_study_{csv_path.stem[: -len('__m_study')]}"
+                    jobs[name] = FigureJob(name, "m_study", "m_study_figure", (rows, csv_path.stem))
+            elif not selection_figures:
+                skipped += 1
             else:
-                figs[f"selection_{csv_path.stem}"] = lambda r=rows, t=csv_path.stem: figures.selection_figure(r, t)
-    from torch.utils.tensorboard import SummaryWriter
+                rows = figures.read_csv(csv_path)
+                if rows:
+                    jobs[f"selection_{csv_path.stem}"] = FigureJob(f"selection_{csv_path.stem}", "selection", "selection_figure", (rows, csv_path.stem))
+    return list(jobs.values()), skipped
 
-    writer = SummaryWriter(log_dir=str(out / "tensorboard"))
-    for name, build in figs.items():
-        fig = build()
-        if fig is None:  # e.g. a search with nothing varying
-            continue
-        path = out / f"{name}.png"
-        fig.savefig(path, dpi=130)
-        writer.add_figure(f"report/{name}", fig, close=True)
-        written.append(path)
-    writer.close()
-    written += write_tables(results, out)
-    return written
+
+def kpca(sample_path: Path, gamma: float, max_points: int = KPCA_MAX_POINTS):
+    """The kPCA figure of one stored sample (read and checked by :func:`read_kpca_sample`)."""
+    sample = figures.cap_sample(read_kpca_sample(sample_path), max_points)
+    return figures.kpca_figure(sample, gamma, sample.get("class_names"), f"subject {sample_path.stem}")
 
 
 KPCA_SAMPLE = "a kpca sample written by a run (features (n, d), labels (n,), days (n,))"
-
-
-def kpca(sample_path: Path, gamma: float):
-    sample = read_kpca_sample(sample_path)
-    return figures.kpca_figure(sample, gamma, sample.get("class_names"), f"subject {sample_path.stem}")
 
 
 def read_kpca_sample(path: Path) -> dict:
@@ -114,8 +177,6 @@ def prediction_times(summaries: list[dict]) -> dict[str, float]:
 
 def hyperparameter_table(runs: list[Path]) -> list[dict]:
     """Chosen values, median and range over the first days of each (learner, subject)."""
-    import json
-
     import numpy as np
 
     chosen: dict[tuple[str, str, str], list[float]] = {}
@@ -182,15 +243,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", help="run folders, or folders holding run folders (a multirun sweep)")
     parser.add_argument("--out", default=None, help="output folder (default: <first run>/report)")
     parser.add_argument("--kpca-gamma", type=float, default=0.05, help="Gaussian kernel width of the KPCA panels")
+    parser.add_argument("--kpca-max-points", type=int, default=KPCA_MAX_POINTS, help=f"points per KPCA figure at most, the same number per day (default {KPCA_MAX_POINTS})")
+    parser.add_argument("--selection-figures", action="store_true", help="also draw the validation surface of every stored search (one figure per subject, first day and learner; off by default)")
+    parser.add_argument("--workers", type=int, default=None, help="processes rendering figures (default: one per core; 1: no pool)")
+    parser.add_argument("--no-tensorboard", action="store_true", help="skip the TensorBoard copy of the figures")
+    parser.add_argument("--timings", default=None, metavar="FILE", help="write where the time went (JSON: step -> [count, seconds])")
     args = parser.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        parser.error("--workers must be >= 1")
+    if args.kpca_max_points < 2:
+        parser.error("--kpca-max-points must be >= 2")
     out = Path(args.out) if args.out else Path(args.runs[0]) / "report"
+    log = ReportLog()
+    start = time.perf_counter()
     try:
-        written = write_report(args.runs, out, args.kpca_gamma)
+        written = write_report(
+            args.runs, out, args.kpca_gamma, selection_figures=args.selection_figures, workers=args.workers,
+            tensorboard=not args.no_tensorboard, kpca_max_points=args.kpca_max_points, log=log,
+        )
     except DeltaclError as exc:
         print(f"deltacl.report: error: {exc}", file=sys.stderr)
         return 2
+    log.add("total (in write_report)", time.perf_counter() - start)
     for path in written:
         print(path)
+    if log.selection_figures_skipped:
+        print(f"deltacl.report: {log.selection_figures_skipped} selection figures not drawn (one per stored search; --selection-figures draws them)", file=sys.stderr)
+    if args.timings:
+        Path(args.timings).write_text(json.dumps(log.steps, indent=1))
     return 0
 
 

@@ -102,9 +102,9 @@ def gaussian_kpca(x: torch.Tensor, gamma: float, n_components: int = 2):
     """
     x = x.double()
     kernel = torch.exp(-gamma * torch.cdist(x, x).square())
-    n = x.shape[0]
-    ones = torch.full((n, n), 1.0 / n, dtype=torch.float64)
-    centered = kernel - ones @ kernel - kernel @ ones + ones @ kernel @ ones
+    # double centering (I - 1/n) K (I - 1/n) as row, column and total means: O(n^2), not 4 n^3 products
+    row_mean = kernel.mean(1, keepdim=True)
+    centered = kernel - row_mean - kernel.mean(0, keepdim=True) + row_mean.mean()
     values, vectors = torch.linalg.eigh(centered)
     values, vectors = values.flip(0)[:n_components], vectors.flip(1)[:, :n_components]
     alphas = vectors / values.clamp_min(1e-12).sqrt()
@@ -117,6 +117,29 @@ def gaussian_kpca(x: torch.Tensor, gamma: float, n_components: int = 2):
         return k @ alphas
 
     return project
+
+
+def cap_sample(sample: dict, max_points: int) -> dict:
+    """At most ``max_points`` rows of a kPCA sample, the same number from every day (evenly
+    spaced, as the run subsampled them); a sample within the cap is returned as it is.
+
+    Example:
+        >>> s = {"features": torch.rand(12, 3), "labels": torch.zeros(12, dtype=torch.long), "days": torch.arange(3).repeat_interleave(4)}
+        >>> capped = cap_sample(s, 6)
+        >>> capped["days"].tolist(), cap_sample(s, 12) is s
+        ([0, 0, 1, 1, 2, 2], True)
+    """
+    days = sample["days"]
+    if days.numel() <= max_points:
+        return sample
+    ids = sorted(set(days.tolist()))
+    per_day = max(1, max_points // len(ids))
+    keep = []
+    for day in ids:
+        rows = torch.nonzero(days == day).flatten()
+        keep.append(rows[torch.linspace(0, rows.numel() - 1, min(per_day, rows.numel())).round().long()])
+    keep = torch.cat(keep)
+    return {**sample, **{k: sample[k][keep] for k in ("features", "labels", "days")}}
 
 
 def kpca_figure(sample: dict, gamma: float, class_names: list[str] | None, title: str):

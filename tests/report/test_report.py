@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 
 import pytest
+import torch
 
 from deltacl.data.synthetic import SyntheticDelta
 from deltacl.learners import RFRLSC, RLSC
@@ -12,6 +13,7 @@ from deltacl.report.__main__ import main, write_report
 from deltacl.report.stats import wilcoxon_paired
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.runner import StudyConfig, run_study
+from deltacl.selection import ModelSelection
 from deltacl.signal.chain import SignalChain
 
 SMALL = dict(n_days=3, fs=1000.0, repetition_s=0.5, n_repetitions=4)
@@ -23,8 +25,11 @@ def two_runs(tmp_path_factory):
     dataset = SyntheticDelta(cache_dir=root / "cache", **SMALL)
     chain = SignalChain(band_high=450.0)
     scenario = DaysScenario(orders="all", evaluate="summary")
-    for cls, make in ((RLSC, lambda: RLSC(lam=1.0)), (RFRLSC, lambda: RFRLSC(n_features=64))):
-        run_study(dataset, chain, make, scenario, root / "sweep" / cls.name, StudyConfig(learner_cls=cls, progress=False, checkpoints=False))
+    # a small search for both (2 folds, 2-point axes; the M study at 16 and 32 features): selection tables to draw
+    selection = ModelSelection(name="test", n_folds=2, grids={"rlsc": {"lam": [0.1, 1.0]}, "rf_rlsc": {"lam": [0.1, 1.0], "gamma": [0.01, 0.1]}}, m_study={"n_features": [16, 32]})
+    for cls, base in ((RLSC, {}), (RFRLSC, {"n_features": 64})):
+        config = StudyConfig(learner_cls=cls, progress=False, checkpoints=False, selection=selection, base_params=base)
+        run_study(dataset, chain, lambda b=base, c=cls, **p: c(**{**b, **p}), scenario, root / "sweep" / cls.name, config)
     return root / "sweep"
 
 
@@ -79,3 +84,90 @@ def test_wilcoxon_effect_size_and_small_samples():
     r = wilcoxon_paired([1.0, 0.9], [0.5, 0.95])
     assert r["n"] == 2 and "only 2" in r["note"]
     assert wilcoxon_paired([0.5] * 4, [0.5] * 4)["effect_size"] == 0.0
+
+
+def test_selection_figures_only_when_asked(two_runs, tmp_path, capsys):
+    searches = sorted(p.stem for p in two_runs.rglob("selection/*.csv") if not p.stem.endswith("__m_study"))
+    assert len(searches) == 6  # 2 learners x 3 first days
+    assert main([str(two_runs), "--out", str(tmp_path / "off"), "--workers", "1"]) == 0
+    assert "6 selection figures not drawn" in capsys.readouterr().err
+    assert not list((tmp_path / "off").glob("selection_*.png"))
+    assert len(list((tmp_path / "off").glob("m_study_*.png"))) == 3  # the M study stays a default figure
+    assert main([str(two_runs), "--out", str(tmp_path / "on"), "--workers", "1", "--selection-figures"]) == 0
+    assert sorted(p.stem for p in (tmp_path / "on").glob("selection_*.png")) == [f"selection_{s}" for s in searches]
+    assert "not drawn" not in capsys.readouterr().err
+    assert "--selection-figures" in help_text() and "off by default" in help_text()
+
+
+def help_text() -> str:
+    import contextlib
+    import io
+
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer), pytest.raises(SystemExit):
+        main(["--help"])
+    return " ".join(buffer.getvalue().split())
+
+
+def test_parallel_rendering_writes_the_same_files_as_serial(two_runs, tmp_path):
+    serial = write_report([str(two_runs)], tmp_path / "serial", workers=1, selection_figures=True)
+    parallel = write_report([str(two_runs)], tmp_path / "parallel", workers=2, selection_figures=True)
+    assert [p.name for p in serial] == [p.name for p in parallel] and len(serial) > 15
+    for a, b in zip(serial, parallel):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_report_figures_are_the_figures_drawn_directly(two_runs, tmp_path):
+    """The pool changes nothing: each PNG is what the figure function gives, saved as before."""
+    from deltacl.report import figures
+    from deltacl.report.__main__ import kpca
+    from deltacl.report.results import load_results
+
+    write_report([str(two_runs)], tmp_path, workers=2)
+    results = load_results([str(two_runs)])
+    direct = {
+        "accuracy_per_day": figures.per_day_boxplots(results.per_day_rows(), results.learners(), results.settings()),
+        "kpca_P01": kpca(two_runs / "rlsc" / "kpca" / "P01.pt", 0.05),
+    }
+    for name, fig in direct.items():
+        fig.savefig(tmp_path / f"direct_{name}.png", dpi=130)
+        assert (tmp_path / f"direct_{name}.png").read_bytes() == (tmp_path / f"{name}.png").read_bytes(), name
+
+
+def test_tensorboard_holds_the_png_files(two_runs, tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    write_report([str(two_runs)], tmp_path, workers=1)
+    events = EventAccumulator(str(tmp_path / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    tags = events.Tags()["images"]
+    assert "report/accuracy_per_day" in tags
+    (image,) = events.Images("report/accuracy_per_day")
+    assert image.encoded_image_string == (tmp_path / "accuracy_per_day.png").read_bytes()
+    write_report([str(two_runs)], tmp_path / "none", workers=1, tensorboard=False)
+    assert not (tmp_path / "none" / "tensorboard").exists()
+
+
+def test_gaussian_kpca_matches_scikit_learn():
+    import numpy as np
+    from sklearn.decomposition import KernelPCA
+
+    from deltacl.report.figures import gaussian_kpca
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(60, 5, generator=g, dtype=torch.float64)
+    z = gaussian_kpca(x, 0.7)(x).numpy()
+    ref = KernelPCA(n_components=2, kernel="rbf", gamma=0.7, eigen_solver="dense").fit_transform(x.numpy())
+    np.testing.assert_allclose(np.abs(z), np.abs(ref), atol=1e-9)  # eigenvectors: up to their sign
+
+
+def test_kpca_cap_keeps_every_day_and_small_samples_untouched(two_runs):
+    from deltacl.report.__main__ import read_kpca_sample
+    from deltacl.report.figures import cap_sample
+
+    sample = read_kpca_sample(two_runs / "rlsc" / "kpca" / "P01.pt")
+    n = sample["days"].numel()
+    assert cap_sample(sample, n) is sample
+    capped = cap_sample(sample, n // 2)
+    assert capped["features"].shape[0] <= n // 2 and set(capped["days"].tolist()) == set(sample["days"].tolist())
+    assert torch.equal(capped["features"][0], sample["features"][0])
