@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "selection": "bench.selection",
     "study": "bench.study",
     "selection_study": "bench.selection_study",
+    "report": "bench.report",
 }
 
 

@@ -7,18 +7,18 @@
    tables and 75 M studies, as in the 25-subject flexemg sweep that took the report 391 s).
    Small days (see :data:`DATA`): 1 kHz, 64 channels, 7 classes x 4 repetitions of 1 s, so
    every kPCA sample holds the full 3 x 400 windows a run stores.
-2. Time ``python -m deltacl.report <4 run folders> --out <dir> --timings`` in a fresh process:
-   the default report, and the same run as before this change (``--selection-figures
-   --workers 1 --tensorboard``: every figure, one process, TensorBoard images) side by side,
-   with the report's own breakdown (loading, tables, each figure kind, TensorBoard).
+2. Time ``python -m deltacl.report <4 run folders> --out <dir> --timings FILE`` in a fresh
+   process, side by side in the same run: the default report (a process pool, one worker per
+   core), the same in one process (``--workers 1``: what the pool gains), and every figure in
+   one process (``--selection-figures --workers 1``: the figures the report drew before), each
+   with the report's own breakdown (loading, each figure kind, TensorBoard, tables).
    Target: the default report <= 60 s for 25 subjects.
 
-``python -m bench report`` (``--quick``: 4 subjects, the full-figures reference skipped).
+``python -m bench report`` (``--quick``: 4 subjects).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -32,7 +32,11 @@ LEARNERS = ("rlsc", "rf_rlsc", "lda", "knn")
 DATA = {"n_days": 3, "fs": 1000.0, "repetition_s": 1.0, "n_repetitions": 4}
 TARGET_S = 60.0
 ROOT = Path("runs") / "bench_report"
-REFERENCE = ["--selection-figures", "--workers", "1", "--tensorboard"]  # what the report did before
+CASES = (
+    ("default (pool, one worker per core)", []),
+    ("default, one process (--workers 1)", ["--workers", "1"]),
+    ("every figure, one process (as before)", ["--selection-figures", "--workers", "1"]),
+)
 
 
 def overrides(n_subjects: int, cache: Path) -> list[str]:
@@ -56,7 +60,8 @@ def build(n_subjects: int, root: Path = ROOT) -> list[Path]:
     marker = folder / "built.json"
     base = overrides(n_subjects, folder / "data")
     runs = [folder / name for name in LEARNERS]
-    if marker.is_file() and json.loads(marker.read_text()) == {"overrides": base, "learners": list(LEARNERS)}:
+    wanted = {"overrides": base, "learners": list(LEARNERS)}
+    if marker.is_file() and {k: v for k, v in json.loads(marker.read_text()).items() if k in wanted} == wanted:
         return runs
     started = time.perf_counter()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
@@ -64,7 +69,7 @@ def build(n_subjects: int, root: Path = ROOT) -> list[Path]:
             t = time.perf_counter()
             build_study(compose(config_name="config", overrides=[*base, f"learner={name}"])).run(run_dir, verbose=False)
             print(f"built {run_dir} in {time.perf_counter() - t:.1f} s", flush=True)
-    marker.write_text(json.dumps({"overrides": base, "learners": list(LEARNERS), "build_s": time.perf_counter() - started}))
+    marker.write_text(json.dumps({**wanted, "build_s": time.perf_counter() - started}))
     return runs
 
 
@@ -92,36 +97,23 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     built = json.loads((runs[0].parent / "built.json").read_text()).get("build_s")
     print(f"results: {n_subjects} subjects x {len(LEARNERS)} learners ({', '.join(LEARNERS)}) x 3 settings x 6 orders of 3 days, "
           f"selection=fast; data {DATA}; under {runs[0].parent} (built in {built:.0f} s; this call {time.perf_counter() - t0:.1f} s)")
-    cases = [("default", [])]
-    if not quick:
-        cases.append(("as before (all figures, 1 process, TensorBoard)", REFERENCE))
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, extra in cases:
+        for label, extra in CASES:
             before = load()
             results[label] = (*time_report(runs, Path(tmp) / str(len(results)), extra), before, load())
-    default_wall = results["default"][0]
+    default_wall = results[CASES[0][0]][0]
     ok = quick or default_wall <= TARGET_S
-    lines = [f"{'report':50s} {'wall s':>8s} {'files':>6s} {'vs default':>10s} {'load before/after':>18s}"]
+    lines = [f"{'report (fresh process)':40s} {'wall s':>8s} {'files':>6s} {'vs default':>10s} {'load before/after':>18s}"]
     for label, (wall, _, files, before, after) in results.items():
-        lines.append(f"{label:50s} {wall:>8.1f} {files:>6d} {wall / default_wall:>9.1f}x {before + ' / ' + after:>18s}")
+        lines.append(f"{label:40s} {wall:>8.1f} {files:>6d} {wall / default_wall:>9.1f}x {before + ' / ' + after:>18s}")
     target = f"target: default <= {TARGET_S:.0f} s for 25 subjects: " + ("(not checked with --quick)" if quick else "PASS" if ok else "FAIL")
     print("\n".join(lines))
     print(target)
     for label, (_, breakdown, *_rest) in results.items():
         print(f"\nwhere the time goes ({label}; seconds in the report process, figures summed over workers):")
-        print(f"  {'step':34s} {'count':>6s} {'s':>8s}")
+        print(f"  {'step':40s} {'count':>6s} {'s':>8s}")
         for step, (count, seconds) in breakdown.items():
-            print(f"  {step:34s} {count:>6d} {seconds:>8.2f}")
+            print(f"  {step:40s} {count:>6d} {seconds:>8.2f}")
     return ok
 
-
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m bench.report", description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="4 subjects, no full-figures reference")
-    args = parser.parse_args(argv)
-    run(quick=args.quick)
-
-
-if __name__ == "__main__":
-    main()

@@ -213,7 +213,7 @@ def write_tables(results, out: Path) -> list[Path]:
         written.append(write_csv(out / "hyperparameters.csv", hyper))
         lines = [f"| {h['learner']} | {h['subject']} | {h['parameter']} | {h['median']:.4g} | {h['min']:.4g} .. {h['max']:.4g} | {h['n_first_days']} |" for h in hyper]
         written.append(write_markdown(out / "hyperparameters.md", "| learner | subject | parameter | chosen: median over first days | range | first days |", lines))
-    stats = comparisons(results.rows)
+    stats = comparisons(results.per_day_rows())  # the streams' means use the R[j, j] rows only
     if stats:
         written.append(write_csv(out / "statistics.csv", stats, ["comparison", "n", "median_difference", "statistic", "p_value", "effect_size", "note"]))
         lines = [f"| {r['comparison']} | {r['n']} | {r['median_difference']:+.4f} | {r['statistic']:.1f} | {r['p_value']:.3g} | {r['effect_size']:+.2f} |" for r in stats]

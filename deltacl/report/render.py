@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 DPI = 130
+START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
 
 
 @dataclass(frozen=True)
@@ -91,15 +92,18 @@ def _one_thread() -> None:
 
 
 def render_all(jobs: list[FigureJob], out: Path, workers: int | None = None) -> list[Rendered]:
-    """Render every job, in order; ``workers > 1`` uses a process pool (spawned workers, so the
-    parent's threads and matplotlib state are not inherited)."""
+    """Render every job, in order; ``workers > 1`` uses a process pool.
+
+    The workers are forked where the platform can (Linux: no re-import of torch and matplotlib,
+    and no re-run of the caller's ``__main__``, which ``spawn`` needs guarded), each with one
+    torch thread (as DataLoader workers: no OpenMP pool inherited across the fork)."""
     workers = pool_size(workers, len(jobs))
     if workers == 1:
         return [render(job, out) for job in jobs]
     # the costly jobs first (kernel PCA), so no worker is left with one at the end
     order = sorted(range(len(jobs)), key=lambda i: jobs[i].kind != "kpca")
     done: dict[int, Rendered] = {}
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_one_thread) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(START_METHOD), initializer=_one_thread) as pool:
         for i, result in zip(order, pool.map(render, [jobs[i] for i in order], [out] * len(order))):
             done[i] = result
     return [done[i] for i in range(len(jobs))]

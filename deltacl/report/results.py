@@ -11,6 +11,7 @@ Example:
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import warnings
 from dataclasses import dataclass, field
@@ -22,24 +23,49 @@ from deltacl.errors import DataFormatError
 ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition")
 
 
+#: numeric columns, converted once per file
+INT_COLUMNS = ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")
+
+
 @dataclass
 class StoredResults:
-    """Rows of every ``results.csv`` found, and each run's folder and summary."""
+    """Every ``results.csv`` found, merged, as columns (``columns[name]``: one list per column,
+    one entry per unique row, in file order), and each run's folder and summary.
 
-    rows: list[dict] = field(default_factory=list)
+    The figures and tables need only the rows of ``R[j, j]`` (:meth:`per_day_rows`): those
+    alone become dicts; :attr:`rows` builds all of them (on a large ``evaluate=matrix`` sweep,
+    most rows are off the diagonal).
+    """
+
+    columns: dict[str, list] = field(default_factory=dict)
     runs: list[Path] = field(default_factory=list)
     summaries: list[dict] = field(default_factory=list)
 
+    @property
+    def rows(self) -> list[dict]:
+        """Every row as a dict (column -> value)."""
+        return self._dicts(range(self.n_rows))
+
+    @property
+    def n_rows(self) -> int:
+        return len(next(iter(self.columns.values()), []))
+
     def learners(self) -> list[str]:
-        return sorted({r["learner"] for r in self.rows})
+        return sorted(set(self.columns.get("learner", [])))
 
     def settings(self) -> list[str]:
-        present = {r["setting"] for r in self.rows}
+        present = set(self.columns.get("setting", []))
         return [s for s in ("batch", "incremental", "joint") if s in present]
 
     def per_day_rows(self) -> list[dict]:
         """Rows of ``R[j, j]``: each day tested right after its own experience."""
-        return [r for r in self.rows if r["step"] == r["day_position"]]
+        if not self.columns:
+            return []
+        return self._dicts([i for i, (s, p) in enumerate(zip(self.columns["step"], self.columns["day_position"])) if s == p])
+
+    def _dicts(self, index) -> list[dict]:
+        names, columns = list(self.columns), list(self.columns.values())
+        return [dict(zip(names, [c[i] for c in columns])) for i in index]
 
 
 def find_runs(paths: list[str | Path]) -> list[Path]:
@@ -52,26 +78,60 @@ def find_runs(paths: list[str | Path]) -> list[Path]:
     return runs
 
 
+def read_columns(path: Path) -> dict[str, list]:
+    """One ``results.csv`` as columns, the numeric ones converted (a short or long row, a
+    missing column or a number that does not parse is a DataFormatError naming the file)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, [])
+        body = list(reader)
+    missing = [k for k in (*ROW_KEY, *INT_COLUMNS, "accuracy") if k not in header]
+    if missing:
+        raise DataFormatError(path, "header", f"the results.csv columns {list(ROW_KEY)} and accuracy", f"no {missing}")
+    bad = next((n for n, row in enumerate(body, start=2) if len(row) != len(header)), None)
+    if bad is not None:
+        raise DataFormatError(path, f"line {bad}", f"{len(header)} fields as in the header", len(body[bad - 2]))
+    columns = {name: list(values) for name, values in zip(header, zip(*body))} if body else {name: [] for name in header}
+    for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float)]:
+        try:
+            columns[name] = list(map(convert, columns[name]))
+        except ValueError as exc:
+            raise DataFormatError(path, name, f"{convert.__name__} values", str(exc)) from None
+    return columns
+
+
 def load_results(paths: list[str | Path]) -> StoredResults:
     """Merge the results of every run under ``paths``; identical keys from two runs must agree."""
     runs = find_runs(paths)
     if not runs:
         raise DataFormatError(", ".join(map(str, paths)), "results.csv", "a run folder (or a folder of run folders) holding results.csv", "none found")
     out = StoredResults(runs=runs)
-    seen: dict[tuple, tuple[str, Path]] = {}
+    seen: dict[tuple, tuple[float, Path]] = {}
     for run in runs:
-        with open(run / "results.csv", encoding="utf-8", newline="") as f:
-            for row in csv.DictReader(f):
-                for k in ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes"):
-                    row[k] = int(row[k])
-                row["accuracy"] = float(row["accuracy"])
-                key = tuple(row[k] for k in ROW_KEY)
+        columns = read_columns(run / "results.csv")
+        keys = list(zip(*(columns[k] for k in ROW_KEY)))
+        fresh = dict(zip(keys, zip(columns["accuracy"], itertools.repeat(run))))
+        if len(fresh) == len(keys) and seen.keys().isdisjoint(fresh):  # the common case: no key seen twice
+            seen.update(fresh)
+            keep = range(len(keys))
+        else:
+            keep = []
+            for i, (key, accuracy) in enumerate(zip(keys, columns["accuracy"])):
                 if key in seen:
-                    if seen[key][0] != repr(row["accuracy"]):
-                        raise DataFormatError(run / "results.csv", "accuracy", f"the same value as {seen[key][1]} for {dict(zip(ROW_KEY, key))}", row["accuracy"])
+                    if repr(seen[key][0]) != repr(accuracy):
+                        raise DataFormatError(run / "results.csv", "accuracy", f"the same value as {seen[key][1]} for {dict(zip(ROW_KEY, key))}", accuracy)
                     continue
-                seen[key] = (repr(row["accuracy"]), run)
-                out.rows.append(row)
+                seen[key] = (accuracy, run)
+                keep.append(i)
+        before = out.n_rows
+        for name in [n for n in columns if n not in out.columns]:  # a column earlier runs did not have
+            out.columns[name] = [None] * before
+        for name, merged in out.columns.items():
+            values = columns.get(name)
+            if values is None:  # a column this run does not have
+                merged.extend([None] * len(keep))
+            else:
+                merged.extend(values if len(keep) == len(values) else [values[i] for i in keep])
         summary = run / "summary.json"
         if summary.is_file():
             out.summaries.append({**json.loads(summary.read_text()), "run": str(run)})

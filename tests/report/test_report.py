@@ -171,3 +171,23 @@ def test_kpca_cap_keeps_every_day_and_small_samples_untouched(two_runs):
     capped = cap_sample(sample, n // 2)
     assert capped["features"].shape[0] <= n // 2 and set(capped["days"].tolist()) == set(sample["days"].tolist())
     assert torch.equal(capped["features"][0], sample["features"][0])
+
+
+def test_columnar_loading_gives_the_rows_of_a_plain_csv_reader(two_runs, tmp_path):
+    from deltacl.errors import DataFormatError
+    from deltacl.report.results import load_results
+
+    reference = []
+    for path in sorted(two_runs.rglob("results.csv")):
+        with open(path, newline="") as f:
+            for row in csv.DictReader(f):
+                reference.append({**row, **{k: int(row[k]) for k in ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")}, "accuracy": float(row["accuracy"])})
+    results = load_results([str(two_runs / "rf_rlsc"), str(two_runs / "rlsc"), str(two_runs / "rf_rlsc")])  # the repeat is merged away
+    assert results.rows == reference
+    assert results.per_day_rows() == [r for r in reference if r["step"] == r["day_position"]]
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    lines = (two_runs / "rlsc" / "results.csv").read_text().splitlines()
+    (bad / "results.csv").write_text("\n".join([lines[0], lines[1], lines[2].rsplit(",", 3)[0]]) + "\n")
+    with pytest.raises(DataFormatError, match="line 3"):
+        load_results([bad])
