@@ -9,7 +9,8 @@
    every kPCA sample holds the full 3 x 400 windows a run stores.
 2. Time ``python -m deltacl.report <4 run folders> --out <dir> --timings FILE`` in a fresh
    process, side by side in the same run: the default report (a process pool, one worker per
-   core), the same in one process (``--workers 1``: what the pool gains), and every figure in
+   idle core: cores less the load average), the same with one worker per core and in one process
+   (``--workers 1``: what the pool gains), and every figure in
    one process (``--selection-figures --workers 1``: the figures the report drew before), each
    with the report's own breakdown (loading, each figure kind, TensorBoard, tables).
    Target: the default report <= 60 s for 25 subjects.
@@ -32,9 +33,11 @@ LEARNERS = ("rlsc", "rf_rlsc", "lda", "knn")
 DATA = {"n_days": 3, "fs": 1000.0, "repetition_s": 1.0, "n_repetitions": 4}
 TARGET_S = 60.0
 ROOT = Path("runs") / "bench_report"
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 CASES = (
-    ("default (pool, one worker per core)", []),
-    ("default, one process (--workers 1)", ["--workers", "1"]),
+    ("default (one worker per idle core)", []),
+    (f"pool, one worker per core (--workers {CORES})", ["--workers", str(CORES)]),
+    ("one process (--workers 1)", ["--workers", "1"]),
     ("every figure, one process (as before)", ["--selection-figures", "--workers", "1"]),
 )
 

@@ -4,7 +4,7 @@ Reads ``results.csv``, ``summary.json``, ``kpca/*.pt`` and ``selection/`` of eve
 given (or found below a folder, e.g. a multirun sweep), merges them, and writes PNG figures,
 Markdown/CSV tables and the same figures to TensorBoard under ``<out>/tensorboard``. Nothing
 is re-trained. The figures are independent and rendered by a pool of processes (``--workers``,
-default: one per core); the validation surface of every (subject, first day) search is drawn
+default: one per idle core, i.e. the cores less the load average); the validation surface of every (subject, first day) search is drawn
 only with ``--selection-figures`` (hundreds of figures on a large sweep).
 """
 
@@ -61,7 +61,7 @@ def write_report(
     """Write every figure and table the stored results allow; returns the files written.
 
     ``selection_figures``: also one validation-surface figure per stored search; ``workers``:
-    processes rendering figures (``None``: one per core, 1: in this process); ``tensorboard``:
+    processes rendering figures (``None``: one per idle core, 1: in this process); ``tensorboard``:
     the figures also as TensorBoard images (the PNG bytes, not rendered again).
     """
     log = ReportLog() if log is None else log
@@ -245,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kpca-gamma", type=float, default=0.05, help="Gaussian kernel width of the KPCA panels")
     parser.add_argument("--kpca-max-points", type=int, default=KPCA_MAX_POINTS, help=f"points per KPCA figure at most, the same number per day (default {KPCA_MAX_POINTS})")
     parser.add_argument("--selection-figures", action="store_true", help="also draw the validation surface of every stored search (one figure per subject, first day and learner; off by default)")
-    parser.add_argument("--workers", type=int, default=None, help="processes rendering figures (default: one per core; 1: no pool)")
+    parser.add_argument("--workers", type=int, default=None, help="processes rendering figures (default: one per idle core = cores - 1-min load average, at least 1; 1: no pool)")
     parser.add_argument("--no-tensorboard", action="store_true", help="skip the TensorBoard copy of the figures")
     parser.add_argument("--timings", default=None, metavar="FILE", help="write where the time went (JSON: step -> [count, seconds])")
     args = parser.parse_args(argv)

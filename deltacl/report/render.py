@@ -75,12 +75,20 @@ def render(job: FigureJob, out: Path) -> Rendered:
 
 
 def default_workers() -> int:
-    """The cores this process may use (``sched_getaffinity`` where there is one)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    """One worker per idle core: the cores this process may use (``sched_getaffinity`` where
+    there is one) less the 1-minute load average, at least 1.
+
+    Measured on 2 cores busy with other work (load 1.5-7.6): the pool gained nothing or lost
+    (25-subject report, 2 workers vs 1: 50.1 / 47.0 s vs 67.4 / 47.0 s alternating; 74.5 vs
+    43.4 s at load 6-7.6), because the other work already holds the cores.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    busy = int(os.getloadavg()[0]) if hasattr(os, "getloadavg") else 0
+    return max(1, cores - busy)
 
 
 def pool_size(workers: int | None, n_jobs: int) -> int:
-    """Processes for ``n_jobs`` figures: ``workers`` (``None``: one per core), at most one per job.
+    """Processes for ``n_jobs`` figures: ``workers`` (``None``: one per idle core), at most one per job.
 
     Example:
         >>> pool_size(4, 2), pool_size(1, 100), pool_size(3, 0)

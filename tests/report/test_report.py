@@ -191,3 +191,15 @@ def test_columnar_loading_gives_the_rows_of_a_plain_csv_reader(two_runs, tmp_pat
     (bad / "results.csv").write_text("\n".join([lines[0], lines[1], lines[2].rsplit(",", 3)[0]]) + "\n")
     with pytest.raises(DataFormatError, match="line 3"):
         load_results([bad])
+
+
+def test_default_workers_are_the_idle_cores(monkeypatch):
+    import os
+
+    from deltacl.report import render
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    for load, workers in ((0.3, 2), (1.2, 1), (6.5, 1)):
+        monkeypatch.setattr(os, "getloadavg", lambda load=load: (load, load, load))
+        assert render.default_workers() == workers
+    assert render.pool_size(None, 1) == 1
