@@ -89,6 +89,14 @@ def time_report(runs: list[Path], out: Path, extra: list[str]) -> tuple[float, d
     return wall, breakdown, len(done.stdout.split())
 
 
+def warm_up(runs: list[Path]) -> None:
+    """Untimed: the imports once (``--help``) and every stored file read, so the first case
+    timed does not pay for a cold disk cache alone."""
+    subprocess.run([sys.executable, "-m", "deltacl.report", "--help"], capture_output=True, check=True)
+    for path in (p for run in runs for p in run.rglob("*") if p.is_file()):
+        path.read_bytes()
+
+
 def load() -> str:
     return f"{os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else "?"
 
@@ -100,6 +108,7 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     built = json.loads((runs[0].parent / "built.json").read_text()).get("build_s")
     print(f"results: {n_subjects} subjects x {len(LEARNERS)} learners ({', '.join(LEARNERS)}) x 3 settings x 6 orders of 3 days, "
           f"selection=fast; data {DATA}; under {runs[0].parent} (built in {built:.0f} s; this call {time.perf_counter() - t0:.1f} s)")
+    warm_up(runs)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, extra in CASES:
