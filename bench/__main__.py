@@ -38,6 +38,7 @@ BENCHMARKS: dict[str, str] = {
     "e2e": "bench.e2e",
     "sweep": "bench.sweep",
     "filtering": "bench.filtering",
+    "report": "bench.report",
 }
 #: what ``--contended`` runs when no name is given
 CONTENDED = ("update", "predict", "controller", "selection")
