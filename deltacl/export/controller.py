@@ -69,6 +69,10 @@ data are in microvolts with a +-16 384 uV full scale, the flexemg loader gives m
 flagged, while every accepted sample keeps the float32 filter output and its squares finite
 by a wide margin. A device that knows its full scale should export with ``fault_limit`` set
 to it (``python -m deltacl.export --fault-limit``).
+
+Why one module of ~400 lines: TorchScript compiles one ``nn.Module`` class with its methods, and
+the tick, the fault policy and the daily update share its buffers; the maths lives in the
+composed modules (above), the input checks in :mod:`deltacl.export.checks`.
 """
 
 from __future__ import annotations
