@@ -148,7 +148,11 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
             if config.checkpoints:  # one per group: the first order's final model
-                save_checkpoint(ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting), first.learner, experiences[order[-1]], chain, config, signal_meta)
+                last = experiences[order[-1]]
+                checkpoint.save_checkpoint(
+                    ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting), first.learner,
+                    subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta,
+                )
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
             store.write(unit, [row for r in results for row in r.rows])
             if logger is not None:
@@ -288,13 +292,6 @@ def read_stored_selection(path: Path) -> dict | None:
 
 def selected_from_files(folder: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
-
-
-def save_checkpoint(path: Path, learner: Learner, last, chain: SignalChain, config: StudyConfig, signal_meta: dict) -> None:
-    """Final model of a stream (:func:`deltacl.scenarios.checkpoint.save_checkpoint`)."""
-    checkpoint.save_checkpoint(
-        path, learner, subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta
-    )
 
 
 def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, class_names: list[str], per_day: int = 400) -> None:
