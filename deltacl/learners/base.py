@@ -146,6 +146,25 @@ class Learner(ABC):
         self._check_fitted()
         return self.classes[self.scores(x).argmax(dim=1)]
 
+    # -- scoring one test split many times (the accuracy matrix) -------------------------
+    def test_features(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: (n, d)`` checked and mapped by the part of scoring that depends only on the
+        constructor arguments and the input width, never on the data a fit or update saw (the
+        random feature map of RF-RLSC; the identity by default). The scenario computes it once
+        per test split and scores every later model of the stream with :meth:`scores_of_features`
+        (``scores_of_features(test_features(x)) == scores(x)``, checked by
+        :func:`deltacl.learners.checks.check_learner`)."""
+        return self._check_x(x)
+
+    def scores_of_features(self, z: torch.Tensor) -> torch.Tensor:
+        """Class scores ``(n, c)`` of ``z = test_features(x)``."""
+        return self.scores(z)
+
+    def predict_features(self, z: torch.Tensor) -> torch.Tensor:
+        """Predicted labels ``(n,)`` of ``z = test_features(x)``."""
+        self._check_fitted()
+        return self.classes[self.scores_of_features(z).argmax(dim=1)]
+
     # -- shared checks ------------------------------------------------------------------
     def _check_fitted(self) -> None:
         if self.classes is None:

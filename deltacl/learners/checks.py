@@ -249,6 +249,19 @@ def check_grid(cls: type[Learner]) -> None:
     sorted(zip(keys, range(len(points))))  # comparable: the tie-break sorts grid points by it
 
 
+def check_test_features_are_fixed(cls: type[Learner]) -> None:
+    """``scores_of_features(test_features(x)) == scores(x)``, and ``test_features`` depends on the
+    constructor only: a model fitted on other data, then updated, maps ``x`` the same way (the
+    scenario computes each test split's features once per stream)."""
+    x, y = toy_data()
+    first = make(cls).fit(x[:60], y[:60])
+    z = first.test_features(x)
+    expect(max_difference(first.scores_of_features(z), first.scores(x)) <= 1e-12, "scores_of_features(test_features(x)) differs from scores(x)")
+    other = make(cls).fit(x[60:], y[60:]).update(x[:30], y[:30])
+    expect(max_difference(other.test_features(x), z) == 0.0, "test_features changed with the data a fit / update saw")
+    expect(max_difference(other.scores_of_features(z), other.scores(x)) <= 1e-12, "scores_of_features differs from scores after an update")
+
+
 COMMON_CHECKS: tuple[Check, ...] = (
     check_description,
     check_shapes_and_dtypes,
@@ -260,6 +273,7 @@ COMMON_CHECKS: tuple[Check, ...] = (
     check_unseen_class_in_update,
     check_as_module,
     check_grid,
+    check_test_features_are_fixed,
 )
 
 

@@ -303,6 +303,17 @@ class RLSC(Learner):
         self._check_fitted()
         return self.transform(self._check_x(x)) @ self.weights
 
+    def test_features(self, x: torch.Tensor) -> torch.Tensor:
+        """``transform(x)``: the feature map is fixed by the constructor (and its seed)."""
+        self._check_fitted()
+        return self.transform(self._check_x(x))
+
+    def scores_of_features(self, z: torch.Tensor) -> torch.Tensor:
+        self._check_fitted()
+        if z.ndim != 2 or z.shape[1] != self.weights.shape[0] or z.dtype != _F64:
+            raise ValueError(f"{type(self).__name__}: expected test_features of shape (n, {self.weights.shape[0]}) float64, got {tuple(z.shape)} {z.dtype}")
+        return z @ self.weights
+
     def refresh_weights(self) -> None:
         """Recompute ``W = R^{-1} R^{-T} b`` (drops rounding accumulated by rank-one steps)."""
         self.weights = solve(self.factor, self.targets)

@@ -177,6 +177,7 @@ class DaysScenario:
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
         evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
         final: dict[tuple[int, ...], Learner] = {}
+        features = TestFeatures()
         rule = ""
 
         def visit(prefix: tuple[int, ...], learner: Learner) -> None:
@@ -199,10 +200,10 @@ class DaysScenario:
             if setting == "batch" and step > 0:  # the day-1 model: reuse its scores
                 root = evaluations[prefix[:1]]
                 missing = [d for d in wanted if d not in root]
-                root.update({d: self._test(learner, experiences[d], n_classes, timings) for d in missing})
+                root.update({d: self._test(learner, experiences[d], n_classes, timings, features) for d in missing})
                 evaluations[prefix] = {d: root[d] for d in wanted}
             else:
-                evaluations[prefix] = {d: self._test(learner, experiences[d], n_classes, timings) for d in wanted}
+                evaluations[prefix] = {d: self._test(learner, experiences[d], n_classes, timings, features) for d in wanted}
             if not kids:
                 final[prefix] = learner
             for index, day in enumerate(kids):
@@ -240,10 +241,10 @@ class DaysScenario:
         return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 
     @staticmethod
-    def _test(learner: Learner, exp: Experience, n_classes: int, timings: dict) -> list[tuple[int, float, int]]:
+    def _test(learner: Learner, exp: Experience, n_classes: int, timings: dict, features: "TestFeatures") -> list[tuple[int, float, int]]:
         """Balanced accuracy of each test repetition: ``[(repetition, accuracy, n_windows)]``."""
         start = time.perf_counter()
-        preds = learner.predict(exp.test.x)
+        preds = learner.predict_features(features.of(learner, exp))
         timings["predict_s"] += time.perf_counter() - start
         timings["predicted_windows"] += int(preds.shape[0])
         out = []
@@ -251,3 +252,24 @@ class DaysScenario:
             mask = exp.test.repetitions == rep
             out.append((int(rep), balanced_accuracy(preds[mask], exp.test.y[mask], n_classes), int(mask.sum())))
         return out
+
+
+class TestFeatures:
+    """Each day's :meth:`Learner.test_features` of its test split, computed once per stream tree
+    (every model of one setting along the orders scores the same test splits; the feature map of
+    the RLSC family depends only on the constructor arguments). At most ``max_bytes`` are kept;
+    beyond that the features are recomputed on each call.
+    """
+
+    def __init__(self, max_bytes: int = 1 << 30) -> None:
+        self.max_bytes, self.stored = max_bytes, 0
+        self.by_day: dict[int, torch.Tensor] = {}
+
+    def of(self, learner: Learner, exp: Experience) -> torch.Tensor:
+        z = self.by_day.get(exp.day)
+        if z is None:
+            z = learner.test_features(exp.test.x)
+            size = z.numel() * z.element_size()
+            if self.stored + size <= self.max_bytes:
+                self.by_day[exp.day], self.stored = z, self.stored + size
+        return z
