@@ -1,48 +1,67 @@
 """TensorBoard logging of a days study: accuracy per day, the accuracy matrix, hparams.
 
 Tags: ``accuracy/<learner>/<setting>/<subject>/<order>`` with the day position as step;
-``matrix/<learner>/<setting>/<subject>/<order>`` is a heat-map figure of ``R[i, j]``; the
-hparams plugin gets the learner's hyperparameters with ACC, BWT and FWT per setting.
-Built from ``conf/logger/tensorboard.yaml`` (see :mod:`deltacl.loggers`). The figures are
-plain :class:`matplotlib.figure.Figure` objects (TensorBoard renders them with the Agg
-canvas): the process's matplotlib backend is never changed.
+``matrix/<learner>/<setting>/<subject>/<order>`` is a heat-map image of ``R[i, j]`` (viridis,
+one square per cell, white = not evaluated) and the same tag under the text plugin holds the
+values as a Markdown table; the hparams plugin gets the learner's hyperparameters with ACC,
+BWT and FWT per setting. Built from ``conf/logger/tensorboard.yaml`` (see :mod:`deltacl.loggers`).
+
+The matrix image is drawn with numpy, not matplotlib: importing matplotlib and drawing one
+figure per stream cost ~0.6 s + ~0.5 s per stream, most of a short run's time. The
+model-selection figures (heat maps with log axes) are matplotlib
+:class:`~matplotlib.figure.Figure` objects, imported only when a selection is logged; the
+process's matplotlib backend is never changed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from matplotlib.figure import Figure
+import numpy as np
 
 from deltacl.loggers.base import Logger
 from deltacl.metrics import AccuracyMatrix
 
+#: viridis at 0, 0.25, 0.5, 0.75, 1 (matplotlib's table), interpolated linearly in between
+_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float64)
 
-def matrix_figure(matrix: AccuracyMatrix, day_labels: list[str], title: str):
-    """A matplotlib heat map of the accuracy matrix (rows: trained through; columns: tested on)."""
-    t = matrix.n_experiences
-    fig = Figure(figsize=(1.0 + 0.7 * t, 0.8 + 0.6 * t))
-    ax = fig.subplots()
-    image = ax.imshow(matrix.values, vmin=0.0, vmax=1.0, cmap="viridis")
-    for i in range(t):
-        for j in range(t):
-            value = matrix.values[i, j]
-            if value != value:  # not evaluated
-                continue
-            ax.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=8, color="white" if value < 0.6 else "black")
-    ax.set_xticks(range(t), day_labels)
-    ax.set_yticks(range(t), day_labels)
-    ax.set_xlabel("tested on day")
-    ax.set_ylabel("trained through day")
-    ax.set_title(title, fontsize=9)
-    fig.colorbar(image, ax=ax, fraction=0.046)
-    fig.tight_layout()
-    return fig
+
+def matrix_image(values: np.ndarray, cell: int = 24) -> np.ndarray:
+    """``values: (t, t)`` accuracies in [0, 1] (NaN = not evaluated) -> ``(t*cell, t*cell, 3)``
+    uint8 RGB: row i = trained through day i, column j = tested on day j.
+
+    >>> image = matrix_image(np.array([[1.0, np.nan], [0.0, 0.5]]), cell=2)
+    >>> image.shape, image[0, 0].tolist(), image[0, 2].tolist(), image[2, 0].tolist(), image[2, 2].tolist()
+    ((4, 4, 3), [253, 231, 37], [255, 255, 255], [68, 1, 84], [33, 145, 140])
+    """
+    v = np.asarray(values, dtype=np.float64)
+    missing = ~np.isfinite(v)
+    position = np.clip(np.nan_to_num(v), 0.0, 1.0) * (len(_VIRIDIS) - 1)
+    low = np.minimum(np.floor(position).astype(int), len(_VIRIDIS) - 2)
+    frac = (position - low)[..., None]
+    rgb = _VIRIDIS[low] * (1.0 - frac) + _VIRIDIS[low + 1] * frac
+    rgb[missing] = 255.0
+    return np.repeat(np.repeat(np.rint(rgb).astype(np.uint8), cell, axis=0), cell, axis=1)
+
+
+def matrix_markdown(values: np.ndarray, day_labels: list[str]) -> str:
+    """The accuracy matrix as a Markdown table (``-``: not evaluated).
+
+    >>> print(matrix_markdown(np.array([[0.91, np.nan], [0.8, 0.75]]), ["1", "2"]))
+    | trained through \\ tested on | 1 | 2 |
+    | --- | --- | --- |
+    | 1 | 0.910 | - |
+    | 2 | 0.800 | 0.750 |
+    """
+    lines = ["| trained through \\ tested on | " + " | ".join(day_labels) + " |", "| --- |" + " --- |" * len(day_labels)]
+    for label, row in zip(day_labels, np.asarray(values, dtype=np.float64)):
+        lines.append(f"| {label} | " + " | ".join(f"{v:.3f}" if np.isfinite(v) else "-" for v in row) + " |")
+    return "\n".join(lines)
 
 
 def selection_heatmap(rows, cols, values, names, chosen):
     """CV score (mean - 2 std) over a 2-D grid, log axes, the choice marked."""
-    import numpy as np
+    from matplotlib.figure import Figure
 
     fig = Figure(figsize=(5.2, 4.2))
     ax = fig.subplots()
@@ -60,6 +79,8 @@ def selection_heatmap(rows, cols, values, names, chosen):
 
 
 def selection_curve(axis, values, name, chosen):
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(4.8, 3.2))
     ax = fig.subplots()
     ax.plot(axis, values, "o-", ms=3)
@@ -92,7 +113,8 @@ class TensorBoardLogger(Logger):
         for position, value in enumerate(matrix.per_day):
             self._writer.add_scalar(f"accuracy/{tag}", float(value), global_step=position)
         labels = [str(d + 1) for d in days]
-        self._writer.add_figure(f"matrix/{tag}", matrix_figure(matrix, labels, f"{learner} {setting} {subject} order {order}"), close=True)
+        self._writer.add_image(f"matrix/{tag}", matrix_image(matrix.values), dataformats="HWC")
+        self._writer.add_text(f"matrix/{tag}", matrix_markdown(matrix.values, labels))
 
     def log_selection(self, tag: str, result) -> None:
         """Model-selection record: a heat map for 2-D grids (lambda x gamma, C x gamma), curves for 1-D ones."""
