@@ -148,7 +148,8 @@ class DaysScenario:
         return self.run_orders(by_day, [tuple(exp.day for exp in experiences)], setting, make_learner, facts)[0]
 
     def run_orders(
-        self, experiences: dict[int, Experience], orders: Sequence[tuple[int, ...]], setting: str, make_learner: Callable[[], Learner], facts: StreamFacts
+        self, experiences: dict[int, Experience], orders: Sequence[tuple[int, ...]], setting: str, make_learner: Callable[[], Learner], facts: StreamFacts,
+        features: "TestFeatures | None" = None,
     ) -> list[StreamResult]:
         """Run one setting along several orders, sharing the work of common prefixes.
 
@@ -162,6 +163,8 @@ class DaysScenario:
                 it is used).
             orders: day orders (tuples of day indices).
             facts: the columns every row shares (subject, learner, classes, ...).
+            features: the test features already computed for these experiences (e.g. by another
+                setting of the same unit group); a new cache when None.
         """
         if setting not in SETTINGS:
             raise ConfigError("scenario.settings", f"one of {SETTINGS}", setting)
@@ -177,7 +180,7 @@ class DaysScenario:
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
         evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
         final: dict[tuple[int, ...], Learner] = {}
-        features = TestFeatures()
+        features = features if features is not None else TestFeatures()
         rule = ""
 
         def visit(prefix: tuple[int, ...], learner: Learner) -> None:
@@ -244,7 +247,7 @@ class DaysScenario:
     def _test(learner: Learner, exp: Experience, n_classes: int, timings: dict, features: "TestFeatures") -> list[tuple[int, float, int]]:
         """Balanced accuracy of each test repetition: ``[(repetition, accuracy, n_windows)]``."""
         start = time.perf_counter()
-        preds = learner.predict_features(features.of(learner, exp))
+        preds = learner.predict_features(features.of(learner, exp.test.x))
         timings["predict_s"] += time.perf_counter() - start
         timings["predicted_windows"] += int(preds.shape[0])
         out = []
@@ -255,21 +258,30 @@ class DaysScenario:
 
 
 class TestFeatures:
-    """Each day's :meth:`Learner.test_features` of its test split, computed once per stream tree
-    (every model of one setting along the orders scores the same test splits; the feature map of
-    the RLSC family depends only on the constructor arguments). At most ``max_bytes`` are kept;
-    beyond that the features are recomputed on each call.
+    """The :meth:`Learner.test_features` of each test split, computed once and reused by every
+    model that scores it (all models of one setting along the orders, and the other settings of
+    the same experiences; the feature map of the RLSC family depends only on the constructor
+    arguments). Keyed by the split's tensor (held, so the key stays unique) and the learner's
+    class and hyperparameters. At most ``max_bytes`` are kept; beyond that features are recomputed.
+
+    >>> from deltacl.learners import RFRLSC
+    >>> x = torch.rand(20, 3, dtype=torch.float64); model = RFRLSC(n_features=8).fit(x, (x[:, 0] > 0.5).long())
+    >>> cache = TestFeatures(); z = cache.of(model, x)
+    >>> cache.of(model, x) is z, cache.of(model, x.clone()) is z, torch.equal(model.predict_features(z), model.predict(x))
+    (True, False, True)
     """
 
     def __init__(self, max_bytes: int = 1 << 30) -> None:
         self.max_bytes, self.stored = max_bytes, 0
-        self.by_day: dict[int, torch.Tensor] = {}
+        self.entries: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
 
-    def of(self, learner: Learner, exp: Experience) -> torch.Tensor:
-        z = self.by_day.get(exp.day)
-        if z is None:
-            z = learner.test_features(exp.test.x)
-            size = z.numel() * z.element_size()
-            if self.stored + size <= self.max_bytes:
-                self.by_day[exp.day], self.stored = z, self.stored + size
+    def of(self, learner: Learner, x: torch.Tensor) -> torch.Tensor:
+        key = (id(x), type(learner), json.dumps(learner.hyperparameters(), sort_keys=True, default=str))
+        entry = self.entries.get(key)
+        if entry is not None and entry[0] is x:
+            return entry[1]
+        z = learner.test_features(x)
+        size = z.numel() * z.element_size()
+        if self.stored + size <= self.max_bytes:
+            self.entries[key], self.stored = (x, z), self.stored + size
         return z

@@ -32,7 +32,7 @@ from deltacl.learners.memory import check_memory
 from deltacl.loggers.base import Logger
 from deltacl.metrics.summary import summarize
 from deltacl.scenarios import checkpoint
-from deltacl.scenarios.days import DaysScenario, order_name
+from deltacl.scenarios.days import DaysScenario, TestFeatures, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
 from deltacl.scenarios.store import ResultRow, ResultStore, StreamFacts, UnitKey, order_groups
@@ -136,14 +136,17 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
         window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
         facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)
+        group_inputs: dict[str, tuple[dict, TestFeatures]] = {}  # normalized once per group, shared by its settings
         for group, setting in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}")
-            experiences = {exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}
+            if group.name not in group_inputs:
+                group_inputs = {group.name: ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}, TestFeatures())}
+            experiences, features = group_inputs[group.name]
             first_day = group.orders[0][0]
             params = {}
             if config.selection is not None:
                 params, _ = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
-            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), facts)
+            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), facts, features)
             first, order = results[0], group.orders[0]
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
