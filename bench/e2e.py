@@ -20,6 +20,10 @@ Both sides print ACC (the final model's mean accuracy over the 6 days' test repe
 the comparison is of the same work. Targets: deltacl warm >= 5x faster than the original warm;
 deltacl cold >= 2x faster than the original cold. ``--quick``: one run of each (else the best of 2).
 
+Start-up is timed on its own (a fresh ``python -c "import ..."`` of each side's modules:
+torch + Hydra + deltacl against numpy + scipy + h5py + choldate) and the table also compares
+the work after it (wall - start-up): a fresh process's ``import torch`` bounds the warm ratio.
+
 Also the default run: ``python -m deltacl +scenario=days`` (rf_rlsc, batch + incremental +
 joint) cold and warm: targets <= 15 s and <= 5 s.
 """
@@ -38,6 +42,8 @@ from pathlib import Path
 import numpy as np
 
 LEARNERS = ("rlsc", "rf_rlsc")
+#: the imports each side's fresh process needs before it does any work (timed separately)
+STARTUP_IMPORTS = {"deltacl": "torch, hydra, deltacl.app, deltacl.scenarios.study", "original": "numpy, scipy.signal, scipy.linalg, h5py, choldate"}
 WARM_SPEEDUP, COLD_SPEEDUP, DEFAULT_COLD_S, DEFAULT_WARM_S = 5.0, 2.0, 15.0, 5.0
 FS, POWERLINE, N_REPS, CAL_REPS, WINDOW, HOP = 2000.0, 50.0, 10, 2, 400, 100
 RLSC_LAM, RF_LAM, RF_GAMMA, RF_M = 1.0, 0.01, 0.5, 500
@@ -176,7 +182,7 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     files = data.day_files("P01")
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     study = ["scenario.settings=[batch,incremental]", "learner=rlsc,rf_rlsc"]
-    times: dict[str, list[float]] = {k: [] for k in ("deltacl cold", "deltacl warm", "original cold", "original warm", "default cold", "default warm")}
+    times: dict[str, list[float]] = {k: [] for k in ("deltacl cold", "deltacl warm", "original cold", "original warm", "default cold", "default warm", "deltacl start-up", "original start-up")}
     acc: dict[str, dict] = {}
     print(load_line())
     with tempfile.TemporaryDirectory(prefix="bench-e2e-") as tmp:
@@ -191,15 +197,23 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
                 t, out = timed([sys.executable, "-m", "bench.e2e", "--original", str(pickles), *map(str, files)], env)
                 times[f"original {phase}"].append(t)
                 acc["original"] = json.loads(out.strip().splitlines()[-1])
+            for side, modules in STARTUP_IMPORTS.items():  # what every fresh process pays before any work
+                t, _ = timed([sys.executable, "-c", f"import {modules}"], env)
+                times[f"{side} start-up"].append(t)
             default_features = tmp / f"default{i}"
             for phase in ("cold", "warm"):
                 t, _ = timed(deltacl_cmd(tmp / f"def{i}{phase}", default_features, [], multirun=False), env)
                 times[f"default {phase}"].append(t)
     best = {k: min(v) for k, v in times.items()}
     print(f"\nend to end (6 DELTA-size days, RLSC + RF-RLSC, batch + incremental), best of {rounds}, each a fresh process, OMP_NUM_THREADS={env['OMP_NUM_THREADS']}")
-    print(f"{'run':<16} | {'wall s':>7} | {'vs original cold':>16} | {'vs original warm':>16}")
+    print(f"{'run':<16} | {'wall s':>7} | {'vs original cold':>16} | {'vs original warm':>16} | {'start-up s':>10} | {'work s':>7} | {'work vs original':>16}")
     for k in ("original cold", "original warm", "deltacl cold", "deltacl warm"):
-        print(f"{k:<16} | {best[k]:7.2f} | {best['original cold'] / best[k]:15.1f}x | {best['original warm'] / best[k]:15.1f}x")
+        side, phase = k.split()
+        work = {s: best[f"{s} {phase}"] - best[f"{s} start-up"] for s in ("original", "deltacl")}
+        print(f"{k:<16} | {best[k]:7.2f} | {best['original cold'] / best[k]:15.1f}x | {best['original warm'] / best[k]:15.1f}x | "
+              f"{best[f'{side} start-up']:10.2f} | {work[side]:7.2f} | {work['original'] / work[side]:15.1f}x")
+    print(f"start-up = a fresh `python -c 'import ...'` of each side's modules ({STARTUP_IMPORTS['deltacl']} / {STARTUP_IMPORTS['original']}); "
+          "work = wall - start-up, compared at the same phase (cold with cold, warm with warm)")
     print("\nACC (final model, mean over the 6 days' test repetitions):")
     print(f"{'learner':<8} | {'setting':<11} | {'deltacl':>7} | {'original':>8}")
     for name in LEARNERS:
@@ -210,7 +224,8 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     dcold_ok, dwarm_ok = best["default cold"] <= DEFAULT_COLD_S, best["default warm"] <= DEFAULT_WARM_S
     print(f"\ndefault run `python -m deltacl +scenario=days`: cold {best['default cold']:.2f} s (target <= {DEFAULT_COLD_S:.0f} s: {'PASS' if dcold_ok else 'FAIL'}), "
           f"warm {best['default warm']:.2f} s (target <= {DEFAULT_WARM_S:.0f} s: {'PASS' if dwarm_ok else 'FAIL'})")
-    print(f"deltacl warm vs original warm: {best['original warm'] / best['deltacl warm']:.1f}x (target >= {WARM_SPEEDUP:.0f}x: {'PASS' if warm_ok else 'FAIL'})")
+    print(f"deltacl warm vs original warm: {best['original warm'] / best['deltacl warm']:.1f}x (target >= {WARM_SPEEDUP:.0f}x: {'PASS' if warm_ok else 'FAIL'}); "
+          f"deltacl's start-up alone bounds it at {best['original warm'] / best['deltacl start-up']:.1f}x")
     print(f"deltacl cold vs original cold: {best['original cold'] / best['deltacl cold']:.1f}x (target >= {COLD_SPEEDUP:.0f}x: {'PASS' if cold_ok else 'FAIL'})")
     print(load_line())
     return warm_ok and cold_ok and dcold_ok and dwarm_ok
