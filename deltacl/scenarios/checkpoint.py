@@ -44,9 +44,11 @@ CHAIN_KEYS = ("filter_mode", "notch_quality", "band", "band_order", "window_ms",
 WRITTEN_BY_A_RUN = "a deltacl checkpoint written by a run (python -m deltacl ...)"
 
 
-def checkpoint_name(subject: str, order: str, setting: str) -> str:
-    """File name of a group's checkpoint: ``{subject}__{order}__{setting}.pt``."""
-    return f"{subject}__{order}__{setting}.pt"
+def checkpoint_name(subject: str, order: str, setting: str, budget: str = "") -> str:
+    """File name of a group's checkpoint: ``{subject}__{order}__{setting}.pt``; a unit of a
+    calibration budget axis (``budget``: its tag, e.g. ``later0``, :mod:`deltacl.scenarios.budget`)
+    ``{subject}__{order}__{budget}__{setting}.pt`` (still matched by :func:`setting_glob`)."""
+    return f"{subject}__{order}__{budget}__{setting}.pt" if budget else f"{subject}__{order}__{setting}.pt"
 
 
 def setting_glob(setting: str) -> str:

@@ -4,7 +4,8 @@ For one subject and one order of its days, each *setting* is a stream:
 
 * ``batch``: fit on the first day's calibration split, never update;
 * ``incremental``: fit on the first day's calibration split; on each following day first
-  ``update`` on that day's calibration split, then test;
+  ``update`` on that day's calibration split, then test (a day without a recording, a later
+  calibration budget of 0, has nothing to update with: the model is tested as it is);
 * ``joint``: the upper bound: on each day re-``fit`` from scratch on the calibration splits
   of every day seen so far (what unlimited memory and compute would give).
 
@@ -34,6 +35,7 @@ import torch
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
+from deltacl.scenarios.budget import CalibrationBudget
 from deltacl.scenarios.experiences import Experience
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
@@ -99,7 +101,10 @@ class DaysScenario:
     """Configuration and execution of the days scenario.
 
     Args:
-        calibration_repetitions: repetitions per class in the calibration split (2 in the paper).
+        calibration_repetitions: repetitions per class in the calibration split (2 in the paper),
+            or ``{first: k, later: j | [j, ...]}``: a budget for the first day and later days
+            (:mod:`deltacl.scenarios.budget`, parsed into :attr:`budget`;
+            :attr:`calibration_repetitions` is then ``first``).
         settings: which of ``("batch", "incremental", "joint")`` to run, side by side.
         orders: ``"chronological"``, ``"reverse"``, ``"all"`` (every permutation), or an
             explicit list of day orders such as ``[[0, 1, 2], [2, 0, 1]]``.
@@ -110,7 +115,7 @@ class DaysScenario:
 
     def __init__(
         self,
-        calibration_repetitions: int = 2,
+        calibration_repetitions: int | dict = 2,
         settings: Sequence[str] = SETTINGS,
         orders: str | Sequence[Sequence[int]] = "chronological",
         evaluate: str = "matrix",
@@ -118,14 +123,13 @@ class DaysScenario:
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
         self.evaluate = evaluate
-        if int(calibration_repetitions) != calibration_repetitions or calibration_repetitions < 1:
-            raise ConfigError("scenario.calibration_repetitions", "an integer >= 1", calibration_repetitions)
+        self.budget = CalibrationBudget.parse(calibration_repetitions)
         bad = [s for s in settings if s not in SETTINGS]
         if bad or not settings:
             raise ConfigError("scenario.settings", f"a non-empty list drawn from {list(SETTINGS)}", list(settings))
         if isinstance(orders, str) and orders not in ("chronological", "reverse", "all"):
             raise ConfigError("scenario.orders", "'chronological', 'reverse', 'all' or a list of day orders", orders)
-        self.calibration_repetitions = int(calibration_repetitions)
+        self.calibration_repetitions = self.budget.first
         self.settings = tuple(settings)
         self.orders = orders if isinstance(orders, str) else explicit_orders(orders)
 
@@ -191,7 +195,7 @@ class DaysScenario:
             if step == 0:
                 learner.fit(exp.calibration.x, exp.calibration.y)
                 timings["fit_s"] += time.perf_counter() - start
-            elif setting == "incremental":
+            elif setting == "incremental" and exp.calibration.y.numel():  # no recording (budget 0): nothing to update with
                 learner.update(exp.calibration.x, exp.calibration.y)
                 timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":

@@ -12,6 +12,7 @@ the per-setting metrics :func:`deltacl.metrics.summarize`.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -32,6 +33,7 @@ from deltacl.learners.memory import check_memory
 from deltacl.loggers.base import Logger
 from deltacl.metrics.summary import summarize
 from deltacl.scenarios import checkpoint
+from deltacl.scenarios.budget import repetition_seconds
 from deltacl.scenarios.days import DaysScenario, TestFeatures, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
@@ -117,43 +119,49 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         check_days_consistent(recordings)
         n_classes = recordings[0].n_classes
         groups = order_groups(scenario.orders_for(len(recordings)))
-        units = [(group, setting) for group in groups for setting in scenario.settings]
-        pending = [(g, s) for g, s in units if not store.done(UnitKey(subject, g.name, s, config.learner_name))]
+        budget = scenario.budget  # one unit per later calibration budget (an int budget: one)
+        units = [(group, setting, later) for group in groups for later in budget.later for setting in scenario.settings]
+        pending = [(g, s, j) for g, s, j in units if not store.done(UnitKey(subject, g.name, s, config.learner_name, budget.unit_tag(j)))]
         bar.total = (bar.total or 0) + len(units)
         bar.update(len(units) - len(pending))
         if not pending:
             continue
-        days = [DaySplits.from_windows(w, scenario.calibration_repetitions, n_classes) for w in loaded.windows()]
+        windows = list(loaded.windows())
+        test_from = None if budget.scalar else budget.test_from  # every budget's test split: from the largest budget on
+        splits = {k: [DaySplits.from_windows(w, k, n_classes, test_from) for w in windows] for k in budget.values}
+        days = splits[budget.first]
         # the config-based estimate (app.py) again, with this subject's sizes (joint fits every calibration split)
-        check_memory(make_learner(), int(days[0].windows.features.shape[1]), sum(int(d.calibration_mask.sum()) for d in days))
+        check_memory(make_learner(), int(days[0].windows.features.shape[1]), sum(int(d.calibration_mask.sum()) for d in splits[budget.values[-1]]))
         signal_meta = {
             "fs": recordings[0].fs,
             "powerline": recordings[0].powerline,
             "n_channels": recordings[0].n_channels,
             "class_names": list(recordings[0].class_names),
         }
-        del loaded, recordings
+        del loaded, recordings, windows
         save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
         window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
         facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)
-        group_inputs: dict[str, tuple[dict, TestFeatures]] = {}  # normalized once per group, shared by its settings
-        for group, setting in pending:
-            bar.set_postfix_str(f"{subject} {setting} {group.name}")
-            if group.name not in group_inputs:
-                group_inputs = {group.name: ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}, TestFeatures())}
-            experiences, features = group_inputs[group.name]
+        seconds = repetition_seconds([d.windows.labels for d in days], [d.windows.repetitions for d in days], window_ms, hop_ms)
+        group_inputs: dict[tuple[str, int], tuple[dict, TestFeatures]] = {}  # normalized once per group and budget, shared by its settings
+        for group, setting, later in pending:
+            bar.set_postfix_str(f"{subject} {setting} {group.name}" + (f" later={later}" if not budget.scalar else ""))
+            if (group.name, later) not in group_inputs:
+                group_inputs = {(group.name, later): ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source, splits[later])}, TestFeatures())}
+            experiences, features = group_inputs[(group.name, later)]
+            unit_facts = dataclasses.replace(facts, later_repetitions=later, labelled_s_per_day=later * n_classes * seconds)
             first_day = group.orders[0][0]
             params = {}
             if config.selection is not None:
                 params, _ = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
-            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), facts, features)
+            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), unit_facts, features)
             first, order = results[0], group.orders[0]
-            unit = UnitKey(subject, group.name, setting, config.learner_name)
+            unit = UnitKey(subject, group.name, setting, config.learner_name, budget.unit_tag(later))
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
             if config.checkpoints:  # one per group: the first order's final model
                 last = experiences[order[-1]]
                 checkpoint.save_checkpoint(
-                    ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting), first.learner,
+                    ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting, unit.budget), first.learner,
                     subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta,
                 )
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
@@ -313,6 +321,17 @@ def save_projection_sample(path: Path, days: list[DaySplits], norm_source: str, 
     atomic_torch_save({"features": torch.cat(xs), "labels": torch.cat(ys), "days": torch.cat(ds), "norm_source": norm_source, "class_names": list(class_names)}, path)
 
 
+def budget_summaries(rows: list[ResultRow], scenario: DaysScenario) -> dict:
+    """``settings``: the metrics of every setting (an int budget: every row; a budget axis: the
+    rows of the largest later budget), and for a budget axis ``settings_by_later``: later budget
+    (text) -> the metrics of its rows."""
+    budget = scenario.budget
+    if budget.scalar:
+        return {"settings": summarize(rows, scenario.settings)}
+    by_later = {str(j): summarize([r for r in rows if r.later_repetitions == j], scenario.settings) for j in budget.later}
+    return {"settings": by_later[str(max(budget.later))], "settings_by_later": by_later}
+
+
 def run_summary(rows: list[ResultRow], config: StudyConfig, chain: SignalChain, scenario: DaysScenario, hparams: dict, timings: dict, elapsed: float) -> dict:
     """The metrics of every setting (:func:`deltacl.metrics.summarize`) with the run's facts."""
     return {
@@ -320,10 +339,10 @@ def run_summary(rows: list[ResultRow], config: StudyConfig, chain: SignalChain, 
         "hyperparameters": hparams,
         "norm_source": config.norm_source,
         "preprocessing": chain.describe(),
-        "calibration_repetitions": scenario.calibration_repetitions,
-        "test_split": f"repetitions after the first {scenario.calibration_repetitions} of each class, identical for every setting",
+        "calibration_repetitions": scenario.budget.describe(),
+        "test_split": f"repetitions after the first {scenario.budget.test_from} of each class, identical for every setting" + ("" if scenario.budget.scalar else " and budget"),
         "seed": config.seed,
-        "settings": summarize(rows, scenario.settings),
+        **budget_summaries(rows, scenario),
         "timings": {k: dict(v) for k, v in timings.items()},
         "elapsed_s": elapsed,
         "rows": len(rows),

@@ -41,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, fields, make_dataclass
+from dataclasses import MISSING, dataclass, field, fields, make_dataclass
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -50,7 +50,7 @@ from deltacl.errors import DataFormatError
 from deltacl.scenarios.run_folder import atomic_write_text, ensure_folder, remove_stale_temps
 
 __all__ = [
-    "COLUMNS", "FACT_COLUMNS", "OrderGroup", "ResultRow", "ResultStore", "StreamFacts", "UnitKey",
+    "COLUMNS", "DEFAULTS", "FACT_COLUMNS", "OrderGroup", "ResultRow", "ResultStore", "StreamFacts", "UnitKey",
     "atomic_write_text", "check_rows", "order_groups", "rows_to_csv", "unit_names",
 ]
 
@@ -88,6 +88,14 @@ class ResultRow:
     hop_ms: float
     seed: int
     hyperparameters: str
+    # Columns appended later, each with a default, so part files and results.csv written before
+    # them still load (:func:`check_rows` fills the default of a missing trailing column).
+    #: the calibration repetitions per class of every later day of this unit (the budget axis,
+    #: :mod:`deltacl.scenarios.budget`; an int budget ``k``: ``k``); -1: a row written before the column
+    later_repetitions: int = -1
+    #: labelled seconds recorded per later day: ``later_repetitions x n_classes x`` the mean
+    #: span of one repetition's windows (:func:`deltacl.scenarios.budget.repetition_seconds`); -1.0: before the column
+    labelled_s_per_day: float = -1.0
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -106,10 +114,15 @@ COLUMNS = tuple(f.name for f in fields(ResultRow))
 
 
 #: The columns every row of one subject's streams shares (the run's facts, not a result).
-FACT_COLUMNS = ("subject", "learner", "n_classes", "norm_source", "filter_mode", "window_ms", "hop_ms", "seed")
+FACT_COLUMNS = ("subject", "learner", "n_classes", "norm_source", "filter_mode", "window_ms", "hop_ms", "seed", "later_repetitions", "labelled_s_per_day")
+
+#: Trailing columns with a default (absent from files written before them): name -> default.
+DEFAULTS = {f.name: f.default for f in fields(ResultRow) if f.default is not MISSING}
 
 
-class StreamFacts(make_dataclass("StreamFacts", [(f.name, f.type) for f in fields(ResultRow) if f.name in FACT_COLUMNS], frozen=True)):
+class StreamFacts(make_dataclass(
+    "StreamFacts", [(f.name, f.type, field(default=f.default)) if f.name in DEFAULTS else (f.name, f.type) for f in fields(ResultRow) if f.name in FACT_COLUMNS], frozen=True,
+)):
     """The :data:`FACT_COLUMNS` of one subject's rows, typed as in :class:`ResultRow`
     (``window_ms`` / ``hop_ms``: the RMS window and hop actually used, rounded to whole
     samples at the recording's rate when configured)."""
@@ -172,6 +185,9 @@ class UnitKey:
     order: str
     setting: str
     learner: str
+    #: the unit's calibration budget tag (:meth:`deltacl.scenarios.budget.CalibrationBudget.unit_tag`):
+    #: ``""`` for the int budget's units, else ``later<j>`` appended to the name
+    budget: str = ""
 
     def filename(self) -> str:
         """``<subject>__<order>__<setting>__<learner>.csv``, one name per unit (injective).
@@ -183,7 +199,7 @@ class UnitKey:
         >>> [UnitKey(s, "0-1", "batch", "rlsc").filename() for s in ("P01", "P 1", "P_1", "Jörg")]
         ['P01__0-1__batch__rlsc.csv', 'P%201__0-1__batch__rlsc.csv', 'P%5F1__0-1__batch__rlsc.csv', 'J%C3%B6rg__0-1__batch__rlsc.csv']
         """
-        return f"{escape_id(self.subject)}__{self.order}__{self.setting}__{self.learner}.csv"
+        return f"{escape_id(self.subject)}__{self.order}__{self.setting}__{self.learner}" + (f"__{self.budget}" if self.budget else "") + ".csv"
 
 
 def escape_id(raw: str) -> str:
@@ -193,17 +209,22 @@ def escape_id(raw: str) -> str:
 
 def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
     """``results.csv`` text: the header, then each row (a :class:`ResultRow`, or a checked text
-    row of :func:`check_rows`, written back unchanged)."""
+    row of :func:`check_rows`, written back unchanged). Trailing defaulted columns that hold
+    their default in every row (rows of a file written before them) are left out, so such a
+    file writes back byte for byte."""
+    dicts = [row.to_csv_dict() if isinstance(row, ResultRow) else row for row in rows]
+    names = list(COLUMNS)
+    while names[-1] in DEFAULTS and all(str(d[names[-1]]) == str(DEFAULTS[names[-1]]) for d in dicts):
+        names.pop()
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="raise", lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=names, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
-    for row in rows:
-        writer.writerow(row.to_csv_dict() if isinstance(row, ResultRow) else row)
+    writer.writerows(dicts)
     return buf.getvalue()
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -225,9 +246,13 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         header = tuple(reader.fieldnames or ())
-        if header != COLUMNS:
+        missing = COLUMNS[len(header):]
+        if header != COLUMNS[: len(header)] or not all(name in DEFAULTS for name in missing):  # older files lack trailing defaulted columns
             raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
         rows = list(reader)
+        for row in rows if missing else ():
+            if None not in row and all(v is not None for v in row.values()):
+                row.update({name: str(DEFAULTS[name]) for name in missing})
     except csv.Error as exc:
         raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
     if unit is not None and not rows:
@@ -260,10 +285,14 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
     return rows
 
 
-def _units_of(row: dict[str, str]) -> tuple[str, str]:
-    """Part file names a row may live in: its order's own, or its first day's group (``first<d>``)."""
+def _units_of(row: dict[str, str]) -> tuple[str, ...]:
+    """Part file names a row may live in: its order's own, or its first day's group (``first<d>``),
+    each plain or with the row's later budget (``later<j>``)."""
+    from deltacl.scenarios.budget import tag
+
     own, group = unit_names(row["order"])
-    return UnitKey(row["subject"], own, row["setting"], row["learner"]).filename(), UnitKey(row["subject"], group, row["setting"], row["learner"]).filename()
+    budgets = ("", tag(int(row["later_repetitions"])))
+    return tuple(UnitKey(row["subject"], name, row["setting"], row["learner"], b).filename() for name in (own, group) for b in budgets)
 
 
 class ResultStore:

@@ -43,6 +43,7 @@ from omegaconf import DictConfig, OmegaConf
 from deltacl.errors import ConfigError, DeltaclError
 from deltacl.learners.base import Learner
 from deltacl.loggers.base import Logger
+from deltacl.scenarios.budget import CalibrationBudget
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import NormSource
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
@@ -282,7 +283,7 @@ def expected_sizes(cfg: DictConfig, scenario) -> tuple[int, int]:
     repetition_ms = 1000.0 * float(number("repetition_s", 2.0))
     window_ms, hop_ms = float(chain.get("window_ms", 200.0)), float(chain.get("hop_ms", 50.0))
     per_repetition = max(1, math.floor((repetition_ms - window_ms) / hop_ms) + 1) if hop_ms > 0 else 1
-    n_train = int(number("n_classes", 7)) * scenario.calibration_repetitions * per_repetition * int(number("n_days", 6))
+    n_train = int(number("n_classes", 7)) * scenario.budget.train_repetitions(int(number("n_days", 6))) * per_repetition
     return int(number("n_channels", 64)), n_train
 
 
@@ -294,11 +295,12 @@ def check_scenario_against_dataset(cfg: DictConfig) -> None:
     if isinstance(settings, str):
         raise ConfigError("scenario.settings", f"a list drawn from {list(SETTINGS)}, e.g. scenario.settings=[batch,incremental]", settings)
     calibration, repetitions = cfg.scenario.get("calibration_repetitions"), cfg.dataset.get("n_repetitions")
-    if isinstance(calibration, int) and isinstance(repetitions, int) and repetitions <= calibration:
+    largest = CalibrationBudget.parse(calibration).test_from if calibration is not None else None  # int or {first, later}
+    if largest is not None and isinstance(repetitions, int) and repetitions <= largest:
         raise ConfigError(
             "scenario.calibration_repetitions",
-            f"fewer than dataset.n_repetitions = {repetitions} (each class needs {calibration} calibration and at least one test repetition)",
-            calibration,
+            f"fewer than dataset.n_repetitions = {repetitions} (each class needs {largest} calibration and at least one test repetition)",
+            OmegaConf.to_container(calibration) if OmegaConf.is_config(calibration) else calibration,
         )
     orders, n_days = cfg.scenario.get("orders"), cfg.dataset.get("n_days")
     if orders is not None and not isinstance(orders, str) and isinstance(n_days, int):
