@@ -19,8 +19,10 @@ from pathlib import Path
 
 from deltacl.errors import DataFormatError
 
+#: Key columns appended to results.csv later: name -> the value a file without the column means.
+OPTIONAL_KEY = {"later_repetitions": "-1"}
 #: What makes a row unique across runs.
-ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition")
+ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition", *OPTIONAL_KEY)
 
 
 #: numeric columns, converted once per file
@@ -85,13 +87,15 @@ def read_columns(path: Path) -> dict[str, list]:
         reader = csv.reader(f)
         header = next(reader, [])
         body = list(reader)
-    missing = [k for k in (*ROW_KEY, *INT_COLUMNS, "accuracy") if k not in header]
+    missing = [k for k in (*ROW_KEY, *INT_COLUMNS, "accuracy") if k not in header and k not in OPTIONAL_KEY]
     if missing:
         raise DataFormatError(path, "header", f"the results.csv columns {list(ROW_KEY)} and accuracy", f"no {missing}")
     bad = next((n for n, row in enumerate(body, start=2) if len(row) != len(header)), None)
     if bad is not None:
         raise DataFormatError(path, f"line {bad}", f"{len(header)} fields as in the header", len(body[bad - 2]))
     columns = {name: list(values) for name, values in zip(header, zip(*body))} if body else {name: [] for name in header}
+    for name, default in OPTIONAL_KEY.items():
+        columns.setdefault(name, [default] * len(body))
     for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float)]:
         try:
             columns[name] = list(map(convert, columns[name]))
