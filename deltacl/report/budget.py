@@ -77,7 +77,8 @@ def budget_table(per_day_rows: list[dict]) -> list[dict]:
 
 def budget_figure(table: list[dict], title: str = ""):
     """Later-day accuracy against labelled seconds per day: one panel per learner, one line per
-    setting, mean +- std over the streams as a band; ticks name the repetitions per class."""
+    setting, mean +- std over the streams as a band (``joint`` dashed, without a band: with an
+    exact update it is incremental's line); ticks name the repetitions per class."""
     from deltacl.report.figures import SETTING_COLORS
 
     learners = sorted({t["learner"] for t in table})
@@ -90,7 +91,10 @@ def budget_figure(table: list[dict], title: str = ""):
             x = np.array([t["labelled_s_per_day"] for t in line])
             m, s = np.array([t["mean"] for t in line]), np.array([t["std"] for t in line])
             color = SETTING_COLORS.get(setting, "grey")
-            ax.plot(x, m, "o-", color=color, label=setting, lw=1.6, ms=4)
+            if setting == "joint":  # dashed, under the others: with an exact update it is incremental's line
+                ax.plot(x, m, "s--", color=color, label=setting, lw=2.4, ms=6, zorder=1, mfc="none")
+                continue
+            ax.plot(x, m, "o-", color=color, label=setting, lw=1.6, ms=4, zorder=2)
             ax.fill_between(x, m - s, m + s, color=color, alpha=0.18, lw=0)
         ticks = sorted({(t["labelled_s_per_day"], t["later_repetitions"]) for t in mine})
         ax.set_xticks([x for x, _ in ticks], [f"{x:g} s\n{j} rep" for x, j in ticks], fontsize=8)
@@ -98,7 +102,7 @@ def budget_figure(table: list[dict], title: str = ""):
         ax.set_title(learner, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("later-day accuracy R[j, j], j >= 1")
-    axes[0].legend(loc="lower right", fontsize=8)
+    axes[-1].legend(loc="center right", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

@@ -103,8 +103,9 @@ class ResultRow:
 
     @classmethod
     def from_csv_dict(cls, row: dict[str, str]) -> "ResultRow":
-        """A text row (as :func:`check_rows` returns it) parsed into its types."""
-        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls)})
+        """A text row (as :func:`check_rows` returns it) parsed into its types (a trailing
+        defaulted column it lacks takes its default)."""
+        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls) if f.name in row or f.name not in DEFAULTS})
 
 
 _PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
