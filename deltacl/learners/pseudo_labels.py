@@ -50,7 +50,7 @@ def select_confident(scores: torch.Tensor, threshold: float, class_cap: float) -
         scores: ``(n, c)`` class scores of ``n`` unlabelled windows, columns in class order.
         threshold: minimum margin (best minus second-best score), ``>= 0``; a window is kept
             only when its margin is strictly above it.
-        class_cap: in ``(0, inf)``; each class keeps at most ``ceil(class_cap * n / c)``
+        class_cap: finite, ``> 0``; each class keeps at most ``ceil(class_cap * n / c)``
             windows (1.0 = a class's share of a balanced recording), the largest margins first.
 
     Returns:
@@ -61,8 +61,8 @@ def select_confident(scores: torch.Tensor, threshold: float, class_cap: float) -
         raise ValueError(f"select_confident: scores must have shape (n, c) with c >= 1, got {list(scores.shape)}")
     if not threshold >= 0.0:
         raise ValueError(f"select_confident: threshold must be >= 0 (a margin), got {threshold}")
-    if not class_cap > 0.0:
-        raise ValueError(f"select_confident: class_cap must be > 0, got {class_cap}")
+    if not (class_cap > 0.0 and math.isfinite(class_cap)):
+        raise ValueError(f"select_confident: class_cap must be finite and > 0, got {class_cap}")
     if not bool(torch.isfinite(scores).all()):
         raise ValueError("select_confident: scores contain NaN or Inf")
     n, c = scores.shape[0], scores.shape[1]

@@ -57,3 +57,13 @@ def test_refuses_nan_scores():
 
     with pytest.raises(ValueError, match="NaN"):
         select_confident(torch.tensor([[0.0, float("nan")]]), 0.1, 1.0)
+
+
+def test_refuses_an_infinite_or_non_positive_cap():
+    import pytest
+
+    for cap in (float("inf"), 0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="class_cap"):
+            select_confident(torch.tensor([[0.0, 1.0]]), 0.1, cap)
+    with pytest.raises(Exception, match="class_cap"):
+        torch.jit.script(select_confident)(torch.tensor([[0.0, 1.0]]), 0.1, float("inf"))
