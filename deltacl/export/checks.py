@@ -98,6 +98,16 @@ def check_labels(labels: torch.Tensor, n_windows: int, n_labels: int) -> None:
         )
 
 
+def check_selection(where: str, threshold: float, class_cap: float) -> None:
+    """Self-training's selection settings: finite numbers (the ranges, ``threshold >= 0`` and
+    ``class_cap > 0``, are refused by :func:`~deltacl.learners.pseudo_labels.select_confident`)."""
+    if not (math.isfinite(threshold) and math.isfinite(class_cap)):
+        raise ValueError(
+            where + ": threshold and class_cap must be finite numbers, got threshold = " + str(threshold) + ", class_cap = "
+            + str(class_cap) + "; nothing was changed"
+        )
+
+
 def check_settings(window: int, hop: int, n_vote: int, dtype: torch.dtype, fault_limit: float, safe_gesture: int, n_labels: int) -> None:
     """Refuse a controller that could not run or would give wrong results (plain Python)."""
     if hop < 1 or window < hop or window % hop != 0:

@@ -82,8 +82,9 @@ from typing import List, Tuple
 import torch
 from torch import nn
 
-from deltacl.export.checks import TICK_DTYPES, check_block, check_labels, check_segment, check_settings, check_windows  # noqa: F401 (TICK_DTYPES: public here)
+from deltacl.export.checks import TICK_DTYPES, check_block, check_labels, check_segment, check_selection, check_settings, check_windows  # noqa: F401 (TICK_DTYPES: public here)
 from deltacl.learners.cholesky import refactor, solve, update_targets
+from deltacl.learners.pseudo_labels import select_confident
 from deltacl.learners.random_features import RandomFourierFeatures
 from deltacl.learners.rlsc import BiasFeature
 from deltacl.signal.normalize import inverse_span, min_max_apply, min_max_fit
@@ -357,6 +358,14 @@ class Controller(nn.Module):
         self.tick_shift.copy_(self.tick_derived()[0])
 
     @torch.jit.export
+    def renormalize(self, features: torch.Tensor) -> None:
+        """The label-free daily step: the min-max statistics from the day's (unlabelled)
+        calibration windows ``(n, channels)``; the same method as :meth:`calibrate` under the
+        name of the scenario's ``renormalize`` setting. No model weight changes (factor,
+        targets, weights bit-identical): only ``norm_*`` and the tick's ``tick_shift``."""
+        self.calibrate(features)
+
+    @torch.jit.export
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
         """Exact update with the day's calibration windows ``(k, channels)`` and labels ``(k,)``.
 
@@ -365,12 +374,54 @@ class Controller(nn.Module):
         """
         check_windows("Controller.update", features, self.n_channels, self.fault_limit)
         check_labels(labels, features.size(0), self.n_labels)
-        labels = labels.to(torch.int64)
-        z = self._model_features64(features.double())
+        self._fold_in("Controller.update", features.double(), labels.to(torch.int64))
+
+    @torch.jit.export
+    def pseudo_labels(self, features: torch.Tensor, threshold: float, class_cap: float) -> Tuple[torch.Tensor, torch.Tensor]:
+        """The windows :meth:`self_train` would add and their labels: ``(index (k,), labels (k,))``.
+
+        ``features (n, channels)``: raw RMS windows (unlabelled), scored in float64 with the
+        current statistics and model as the offline learner scores them (``learner.scores`` of
+        the min-max-normalized windows; columns = the labels trained on, in label order), then
+        :func:`~deltacl.learners.pseudo_labels.select_confident` (margin > ``threshold``, at
+        most ``ceil(class_cap * n / c)`` per class); positions are mapped to labels. Changes
+        nothing.
+        """
+        check_windows("Controller.self_train", features, self.n_channels, self.fault_limit)
+        check_selection("Controller.self_train", threshold, class_cap)
+        trained = torch.nonzero(self.seen).flatten()
+        scores = self._model_features64(features.double()) @ self.weights64.index_select(1, trained)
+        index, positions = select_confident(scores, threshold, class_cap)
+        return index, trained[positions]
+
+    @torch.jit.export
+    def self_train(self, features: torch.Tensor, threshold: float, class_cap: float) -> int:
+        """Self-training on the day's unlabelled calibration windows ``(n, channels)``.
+
+        The windows :meth:`pseudo_labels` selects are folded in with their predicted labels by
+        the exact update of :meth:`update` (the forgetting factor applied once, as
+        ``learner.update(x[index], labels)``). Returns the number of windows added; 0 changes
+        nothing (no forgetting step either). All-or-nothing like :meth:`update`: refused
+        input (the window checks, ``threshold`` / ``class_cap`` out of range, an update
+        that would not be finite) leaves the controller bit-identical. Run
+        :meth:`renormalize` first with the same windows (the offline ``self_training``
+        setting scores the day normalized with its own statistics).
+        """
+        index, labels = self.pseudo_labels(features, threshold, class_cap)
+        if index.numel() == 0:
+            return 0
+        self._fold_in("Controller.self_train", features.double().index_select(0, index), labels)
+        return int(index.numel())
+
+    def _fold_in(self, where: str, features: torch.Tensor, labels: torch.Tensor) -> None:
+        """The exact update with checked float64 windows ``(k, channels)`` and int64 labels ``(k,)``:
+        ``A <- beta A + Phi^T Phi``, ``b <- beta b + Phi^T Y``, ``W = A^{-1} b``; computed in
+        full before any state changes."""
+        z = self._model_features64(features)
         _, factor, ok = refactor(self.factor.t() @ self.factor, z, self.forgetting)
         if not bool(ok):
             raise RuntimeError(
-                "Controller.update: the updated Gram matrix is not positive-definite (the windows are finite but too large "
+                where + ": the updated Gram matrix is not positive-definite (the windows are finite but too large "
                 "for the model's normalization?); nothing was changed"
             )
         onehot = torch.zeros(labels.size(0), self.n_labels, dtype=torch.float64)
@@ -378,7 +429,7 @@ class Controller(nn.Module):
         targets = update_targets(self.targets, z, onehot, self.forgetting)
         weights = solve(factor, targets)
         if not bool(torch.isfinite(weights).all()):
-            raise RuntimeError("Controller.update: the update would give non-finite weights; nothing was changed")
+            raise RuntimeError(where + ": the update would give non-finite weights; nothing was changed")
         self.factor.copy_(factor)
         self.targets.copy_(targets)
         self.seen[labels] = True

@@ -15,8 +15,9 @@
 Every format writes the same manifest beside the file (:func:`deltacl.export.build.manifest`,
 with ``export_format``), and :func:`load_exported` checks it before loading, as
 :func:`~deltacl.export.build.load_controller` does. A loaded ``export`` / ``aoti`` package is
-an :class:`ExportedController`: ``step``, ``reset``, ``calibrate``, ``update`` and the
-attributes of the TorchScript controller, its three programs bound to one set of state
+an :class:`ExportedController`: ``step``, ``reset``, ``calibrate`` (also as ``renormalize``),
+``update`` and the attributes of the TorchScript controller (``self_train`` is TorchScript
+only: :data:`SELF_TRAIN_NOT_EXPORTED`), its three programs bound to one set of state
 tensors (so a daily update changes what the next tick computes).
 """
 
@@ -42,6 +43,16 @@ SUFFIX = {"torchscript": ".pt", "export": ".pt2", "aoti": ".pt2"}
 #: AOTInductor settings: no folding or inlining of (uniform-valued or small) state into code (a daily update changes
 #: it), one thread (the device's tick; also bit-stable reductions).
 AOTI_CONFIGS: Dict[str, Any] = {"joint_graph_constant_folding": False, "always_keep_tensor_constants": True, "cpp.threads": 1}
+
+
+#: Why an ``export`` / ``aoti`` package has no self-training program (measured with torch 2.13).
+SELF_TRAIN_NOT_EXPORTED = (
+    "Controller.self_train runs only in the TorchScript controller (--format torchscript): torch.export cannot express "
+    "the selection rule select_confident, whose result has a data-dependent size (GuardOnDataDependentSymNode: Could not "
+    "guard on data-dependent expression Eq(u0, 1), at `if not bool(torch.isfinite(scores).all())` in "
+    "deltacl/learners/pseudo_labels.py; its per-class cap `candidates.numel() > cap` and the selected windows' count k are "
+    "data-dependent too); nothing was changed"
+)
 
 
 class ExportError(DeltaclError, RuntimeError):
@@ -272,6 +283,14 @@ class ExportedController:
         check_windows("Controller.update", features, self.n_channels, self.fault_limit)
         check_labels(labels, features.size(0), self.n_labels)
         self._daily("update", "Controller.update", features.to(torch.float64).contiguous(), labels.to(torch.int64).contiguous())
+
+    def renormalize(self, features: torch.Tensor) -> None:
+        """:meth:`Controller.renormalize`: the same method as :meth:`calibrate` (no model weight changes)."""
+        self.calibrate(features)
+
+    def self_train(self, features: torch.Tensor, threshold: float, class_cap: float) -> int:
+        """Not in the ``export`` / ``aoti`` packages: use the TorchScript controller (:data:`SELF_TRAIN_NOT_EXPORTED`)."""
+        raise NotImplementedError(SELF_TRAIN_NOT_EXPORTED)
 
     def _daily(self, name: str, where: str, *inputs: torch.Tensor) -> None:
         out = self._programs[name](*inputs)
