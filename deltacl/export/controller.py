@@ -13,6 +13,19 @@ normalization from the day's calibration recording, :meth:`Controller.update` fo
 calibration windows into the float64 Cholesky factor exactly as
 :meth:`deltacl.learners.RLSC.update` does (``A <- beta A + Phi^T Phi``, ``W = A^{-1} b``).
 
+The label-free daily routine (the scenario's ``renormalize`` and ``self_training``
+settings) runs on the device too, on the day's calibration windows without their labels::
+
+    x = controller.features(segment)                        # per recording, then concatenated
+    controller.renormalize(x)                               # min-max statistics only (= calibrate)
+    added = controller.self_train(x, threshold, class_cap)  # confident windows, the exact update
+
+:meth:`Controller.self_train` scores the windows in float64 as the offline learner does,
+selects them with :func:`deltacl.learners.pseudo_labels.select_confident` (the one rule) and
+folds them in with the update above; :meth:`Controller.pseudo_labels` shows the selection
+without changing anything. The selection and the update use the float64 masters in either
+tick dtype, so a float32 controller selects the same windows as a float64 one.
+
 With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
 the last column after the feature map (after min-max for linear RLSC, after the random
 Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
@@ -58,9 +71,11 @@ than ``fault_limit`` (in the recording's unit; default :data:`DEFAULT_FAULT_LIMI
 * Recovery needs no :meth:`reset`: the first tick whose window is clean again decides
   normally. A channel that stays broken keeps the hand on the safe gesture.
 * The daily path refuses bad input instead of repairing it: :meth:`features` refuses a
-  segment with a faulted sample; :meth:`calibrate` and :meth:`update` refuse RMS windows
-  that are non-finite or outside ``[0, fault_limit]``, labels that are not integers in
-  range, and any input whose update would not be finite. Every check runs before any state changes (all-or-nothing): a refused call leaves
+  segment with a faulted sample; :meth:`calibrate` (:meth:`renormalize`), :meth:`update` and
+  :meth:`self_train` refuse RMS windows that are non-finite or outside ``[0, fault_limit]``,
+  labels that are not integers in range, selection settings out of range (``threshold``
+  not finite or ``< 0``, ``class_cap`` not finite or ``<= 0``), and any input whose update
+  would not be finite. ``self_train`` with nothing confident adds nothing and changes nothing. Every check runs before any state changes (all-or-nothing): a refused call leaves
   the controller bit-identical.
 
 Why ``DEFAULT_FAULT_LIMIT = 1e5`` (recording units): the DELTA amplifier and the synthetic
@@ -406,6 +421,17 @@ class Controller(nn.Module):
         that would not be finite) leaves the controller bit-identical. Run
         :meth:`renormalize` first with the same windows (the offline ``self_training``
         setting scores the day normalized with its own statistics).
+
+        Example (a tiny linear controller, 2 channels, 2 labels):
+
+            >>> c = torch.jit.script(Controller(torch.tensor([[1.0, 0, 0, 1, 0, 0]]), 1000.0, 2, 4, 2, torch.zeros(2),
+            ...     torch.ones(2), None, None, torch.eye(2), torch.eye(2), torch.tensor([0, 1]), ["rest", "fist"]))
+            >>> x = torch.tensor([[0.9, 0.1], [0.1, 0.8], [0.5, 0.5], [1.0, 0.0]], dtype=torch.float64)
+            >>> c.renormalize(x)
+            >>> [t.tolist() for t in c.pseudo_labels(x, 0.5, 1.0)]  # window 2 is not confident
+            [[0, 1, 3], [0, 1, 0]]
+            >>> c.self_train(x, 0.5, 1.0), c.self_train(x, 100.0, 1.0)  # windows added; none above 100
+            (3, 0)
         """
         index, labels = self.pseudo_labels(features, threshold, class_cap)
         if index.numel() == 0:

@@ -19,6 +19,11 @@ so the exported graph is a pure function of ``(state, input)``:
   state tensor is written with ``where(code == 0, new, old)``, and ``code`` says why a
   refused call changed nothing (:data:`DAILY_CODES`).
 
+``renormalize`` (the label-free statistics step) is the ``calibrate`` program. There is no
+self-training program: torch.export cannot trace the selection rule
+(:data:`deltacl.export.formats.SELF_TRAIN_NOT_EXPORTED`), so
+:meth:`Controller.self_train` runs in the TorchScript controller only.
+
 The three programs have the same state names (``c.*`` the controller's buffers, ``s.*`` the
 step's counters), so a loader binds all of them to one set of tensors
 (:mod:`deltacl.export.formats`).

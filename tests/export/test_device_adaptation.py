@@ -34,7 +34,11 @@ MODEL_STATE = ("factor", "targets", "weights64", "weights", "bias", "seen", "tic
 
 
 def offline_self_training(learner, x: torch.Tensor, threshold: float, class_cap: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """The offline selection: ``(index, labels)`` of the windows ``learner.update`` gets."""
+    """The offline selection: ``(index, labels)`` of the windows ``learner.update`` gets.
+
+    To re-point the parity tests at the scenario's own step, make this
+    ``return deltacl.scenarios.adaptation.self_training_step(learner, x, threshold, class_cap)``.
+    """
     index, positions = select_confident(learner.scores(x), threshold, class_cap)
     return index, learner.classes[positions]
 
