@@ -17,6 +17,7 @@ import torch
 from deltacl.data.synthetic import SyntheticDelta
 from deltacl.export.build import controller_from_checkpoint, load_controller, save_controller
 from deltacl.export.formats import load_exported, save_exported
+from deltacl.export.parity import day_pair, markdown
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.learners.pseudo_labels import select_confident
 from deltacl.scenarios.checkpoint import save_checkpoint
@@ -204,3 +205,12 @@ def test_torch_export_cannot_express_the_selection(study, tmp_path):
     scores = controller.scores_of_features(calibration(study[1][1]).features).double()
     with pytest.raises(Exception, match="data-dependent"):
         torch.export.export(Selection(), (scores,), strict=False)
+
+
+def test_the_parity_table_tool_agrees_on_small_data(study, tmp_path):
+    """``python -m deltacl.export.parity`` (the README's numbers on real data), one row on small data."""
+    recordings, days, _ = study
+    row = day_pair(recordings, CHAIN, days, "rf_rlsc", 0, 1, torch.float32, THRESHOLD, CLASS_CAP, tmp_path)
+    assert row["same selection"] and 0 < row["added"] < row["windows"] and row["max |dW|"] < 1e-10
+    assert row["same decisions"] == 1.0 and row["max |dscore|"] < 1e-5 and row["ticks"] > 100
+    assert markdown([row]).splitlines()[0].startswith("| learner | days | dtype |")
