@@ -13,6 +13,19 @@ normalization from the day's calibration recording, :meth:`Controller.update` fo
 calibration windows into the float64 Cholesky factor exactly as
 :meth:`deltacl.learners.RLSC.update` does (``A <- beta A + Phi^T Phi``, ``W = A^{-1} b``).
 
+The label-free daily routine (the scenario's ``renormalize`` and ``self_training``
+settings) runs on the device too, on the day's calibration windows without their labels::
+
+    x = controller.features(segment)                        # per recording, then concatenated
+    controller.renormalize(x)                               # min-max statistics only (= calibrate)
+    added = controller.self_train(x, threshold, class_cap)  # confident windows, the exact update
+
+:meth:`Controller.self_train` scores the windows in float64 as the offline learner does,
+selects them with :func:`deltacl.learners.pseudo_labels.select_confident` (the one rule) and
+folds them in with the update above; :meth:`Controller.pseudo_labels` shows the selection
+without changing anything. The selection and the update use the float64 masters in either
+tick dtype, so a float32 controller selects the same windows as a float64 one.
+
 With ``fit_intercept`` the model's feature vector is ``[z, 1]``: the constant is appended as
 the last column after the feature map (after min-max for linear RLSC, after the random
 Fourier features for RF-RLSC), so ``factor`` is ``(m + 1, m + 1)``.
@@ -58,9 +71,11 @@ than ``fault_limit`` (in the recording's unit; default :data:`DEFAULT_FAULT_LIMI
 * Recovery needs no :meth:`reset`: the first tick whose window is clean again decides
   normally. A channel that stays broken keeps the hand on the safe gesture.
 * The daily path refuses bad input instead of repairing it: :meth:`features` refuses a
-  segment with a faulted sample; :meth:`calibrate` and :meth:`update` refuse RMS windows
-  that are non-finite or outside ``[0, fault_limit]``, labels that are not integers in
-  range, and any input whose update would not be finite. Every check runs before any state changes (all-or-nothing): a refused call leaves
+  segment with a faulted sample; :meth:`calibrate` (:meth:`renormalize`), :meth:`update` and
+  :meth:`self_train` refuse RMS windows that are non-finite or outside ``[0, fault_limit]``,
+  labels that are not integers in range, selection settings out of range (``threshold``
+  not finite or ``< 0``, ``class_cap`` not finite or ``<= 0``), and any input whose update
+  would not be finite. ``self_train`` with nothing confident adds nothing and changes nothing. Every check runs before any state changes (all-or-nothing): a refused call leaves
   the controller bit-identical.
 
 Why ``DEFAULT_FAULT_LIMIT = 1e5`` (recording units): the DELTA amplifier and the synthetic
@@ -82,8 +97,9 @@ from typing import List, Tuple
 import torch
 from torch import nn
 
-from deltacl.export.checks import TICK_DTYPES, check_block, check_labels, check_segment, check_settings, check_windows  # noqa: F401 (TICK_DTYPES: public here)
+from deltacl.export.checks import TICK_DTYPES, check_block, check_labels, check_segment, check_selection, check_settings, check_windows  # noqa: F401 (TICK_DTYPES: public here)
 from deltacl.learners.cholesky import refactor, solve, update_targets
+from deltacl.learners.pseudo_labels import select_confident
 from deltacl.learners.random_features import RandomFourierFeatures
 from deltacl.learners.rlsc import BiasFeature
 from deltacl.signal.normalize import inverse_span, min_max_apply, min_max_fit
@@ -357,6 +373,14 @@ class Controller(nn.Module):
         self.tick_shift.copy_(self.tick_derived()[0])
 
     @torch.jit.export
+    def renormalize(self, features: torch.Tensor) -> None:
+        """The label-free daily step: the min-max statistics from the day's (unlabelled)
+        calibration windows ``(n, channels)``; the same method as :meth:`calibrate` under the
+        name of the scenario's ``renormalize`` setting. No model weight changes (factor,
+        targets, weights bit-identical): only ``norm_*`` and the tick's ``tick_shift``."""
+        self.calibrate(features)
+
+    @torch.jit.export
     def update(self, features: torch.Tensor, labels: torch.Tensor) -> None:
         """Exact update with the day's calibration windows ``(k, channels)`` and labels ``(k,)``.
 
@@ -365,12 +389,65 @@ class Controller(nn.Module):
         """
         check_windows("Controller.update", features, self.n_channels, self.fault_limit)
         check_labels(labels, features.size(0), self.n_labels)
-        labels = labels.to(torch.int64)
-        z = self._model_features64(features.double())
+        self._fold_in("Controller.update", features.double(), labels.to(torch.int64))
+
+    @torch.jit.export
+    def pseudo_labels(self, features: torch.Tensor, threshold: float, class_cap: float) -> Tuple[torch.Tensor, torch.Tensor]:
+        """The windows :meth:`self_train` would add and their labels: ``(index (k,), labels (k,))``.
+
+        ``features (n, channels)``: raw RMS windows (unlabelled), scored in float64 with the
+        current statistics and model as the offline learner scores them (``learner.scores`` of
+        the min-max-normalized windows; columns = the labels trained on, in label order), then
+        :func:`~deltacl.learners.pseudo_labels.select_confident` (margin > ``threshold``, at
+        most ``ceil(class_cap * n / c)`` per class); positions are mapped to labels. Changes
+        nothing.
+        """
+        check_windows("Controller.self_train", features, self.n_channels, self.fault_limit)
+        check_selection("Controller.self_train", threshold, class_cap)
+        trained = torch.nonzero(self.seen).flatten()
+        scores = self._model_features64(features.double()) @ self.weights64.index_select(1, trained)
+        index, positions = select_confident(scores, threshold, class_cap)
+        return index, trained[positions]
+
+    @torch.jit.export
+    def self_train(self, features: torch.Tensor, threshold: float, class_cap: float) -> int:
+        """Self-training on the day's unlabelled calibration windows ``(n, channels)``.
+
+        The windows :meth:`pseudo_labels` selects are folded in with their predicted labels by
+        the exact update of :meth:`update` (the forgetting factor applied once, as
+        ``learner.update(x[index], labels)``). Returns the number of windows added; 0 changes
+        nothing (no forgetting step either). All-or-nothing like :meth:`update`: refused
+        input (the window checks, ``threshold`` / ``class_cap`` out of range, an update
+        that would not be finite) leaves the controller bit-identical. Run
+        :meth:`renormalize` first with the same windows (the offline ``self_training``
+        setting scores the day normalized with its own statistics).
+
+        Example (a tiny linear controller, 2 channels, 2 labels):
+
+            >>> c = torch.jit.script(Controller(torch.tensor([[1.0, 0, 0, 1, 0, 0]]), 1000.0, 2, 4, 2, torch.zeros(2),
+            ...     torch.ones(2), None, None, torch.eye(2), torch.eye(2), torch.tensor([0, 1]), ["rest", "fist"]))
+            >>> x = torch.tensor([[0.9, 0.1], [0.1, 0.8], [0.5, 0.5], [1.0, 0.0]], dtype=torch.float64)
+            >>> c.renormalize(x)
+            >>> [t.tolist() for t in c.pseudo_labels(x, 0.5, 1.0)]  # window 2 is not confident
+            [[0, 1, 3], [0, 1, 0]]
+            >>> c.self_train(x, 0.5, 1.0), c.self_train(x, 100.0, 1.0)  # windows added; none above 100
+            (3, 0)
+        """
+        index, labels = self.pseudo_labels(features, threshold, class_cap)
+        if index.numel() == 0:
+            return 0
+        self._fold_in("Controller.self_train", features.double().index_select(0, index), labels)
+        return int(index.numel())
+
+    def _fold_in(self, where: str, features: torch.Tensor, labels: torch.Tensor) -> None:
+        """The exact update with checked float64 windows ``(k, channels)`` and int64 labels ``(k,)``:
+        ``A <- beta A + Phi^T Phi``, ``b <- beta b + Phi^T Y``, ``W = A^{-1} b``; computed in
+        full before any state changes."""
+        z = self._model_features64(features)
         _, factor, ok = refactor(self.factor.t() @ self.factor, z, self.forgetting)
         if not bool(ok):
             raise RuntimeError(
-                "Controller.update: the updated Gram matrix is not positive-definite (the windows are finite but too large "
+                where + ": the updated Gram matrix is not positive-definite (the windows are finite but too large "
                 "for the model's normalization?); nothing was changed"
             )
         onehot = torch.zeros(labels.size(0), self.n_labels, dtype=torch.float64)
@@ -378,7 +455,7 @@ class Controller(nn.Module):
         targets = update_targets(self.targets, z, onehot, self.forgetting)
         weights = solve(factor, targets)
         if not bool(torch.isfinite(weights).all()):
-            raise RuntimeError("Controller.update: the update would give non-finite weights; nothing was changed")
+            raise RuntimeError(where + ": the update would give non-finite weights; nothing was changed")
         self.factor.copy_(factor)
         self.targets.copy_(targets)
         self.seen[labels] = True
