@@ -1,6 +1,9 @@
 # Domain-incremental: each recording day is one experience (SPEC §6).
 _target_: deltacl.scenarios.days.DaysScenario
 calibration_repetitions: 2        # per class: the first k repetitions train (day 1) / update (later days)
-settings: [batch, incremental, joint]  # side by side on identical test repetitions (joint = retrain on all seen: upper bound)
+settings: [batch, incremental, joint]  # side by side on identical test repetitions (joint = retrain on all seen: upper bound); also renormalize, self_training (label-free)
 orders: chronological             # chronological | reverse | all | [[0,1,2,...], ...]
 evaluate: matrix                  # matrix: every day after every experience | summary: only what per-day, ACC, BWT, FWT need
+self_training:                    # the self_training setting (label-free: the day's calibration windows labelled by the model)
+  threshold: 0.5                  # margin (best minus second-best confidence, 1.0 = one class apart) a window needs; >= 0
+  class_cap: 1.0                  # each class keeps at most ceil(class_cap * n / c) of a day's n windows (1.0 = a balanced share)

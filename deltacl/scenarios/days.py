@@ -6,7 +6,10 @@ For one subject and one order of its days, each *setting* is a stream:
 * ``incremental``: fit on the first day's calibration split; on each following day first
   ``update`` on that day's calibration split, then test;
 * ``joint``: the upper bound: on each day re-``fit`` from scratch on the calibration splits
-  of every day seen so far (what unlimited memory and compute would give).
+  of every day seen so far (what unlimited memory and compute would give);
+* ``renormalize`` and ``self_training``: label-free daily adaptation (the day's own
+  normalization statistics; plus pseudo-labels of the day's calibration windows), see
+  :mod:`deltacl.scenarios.adaptation`.
 
 After every experience the model is tested on the test split of every day of the order,
 which fills the accuracy matrix (:class:`~deltacl.metrics.AccuracyMatrix`); the result
@@ -34,10 +37,13 @@ import torch
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
+from deltacl.scenarios.adaptation import PseudoLabels, SelfTraining, self_train_day
 from deltacl.scenarios.experiences import Experience
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
-SETTINGS = ("batch", "incremental", "joint")
+SETTINGS = ("batch", "renormalize", "self_training", "incremental", "joint")
+#: what runs when ``settings`` is not given (the paper's settings and the joint upper bound)
+DEFAULT_SETTINGS = ("batch", "incremental", "joint")
 
 
 def order_name(order: Sequence[int]) -> str:
@@ -100,20 +106,23 @@ class DaysScenario:
 
     Args:
         calibration_repetitions: repetitions per class in the calibration split (2 in the paper).
-        settings: which of ``("batch", "incremental", "joint")`` to run, side by side.
+        settings: which of :data:`SETTINGS` to run, side by side.
         orders: ``"chronological"``, ``"reverse"``, ``"all"`` (every permutation), or an
             explicit list of day orders such as ``[[0, 1, 2], [2, 0, 1]]``.
         evaluate: ``"matrix"`` tests every day after every experience (the full accuracy
             matrix); ``"summary"`` tests only what per-day accuracy, ACC, BWT and FWT need
             (``R[j, j]``, ``R[j-1, j]`` and the last row) — far fewer rows for ``orders=all``.
+        self_training: ``{threshold, class_cap}`` of the ``self_training`` setting
+            (:class:`~deltacl.scenarios.adaptation.SelfTraining`).
     """
 
     def __init__(
         self,
         calibration_repetitions: int = 2,
-        settings: Sequence[str] = SETTINGS,
+        settings: Sequence[str] = DEFAULT_SETTINGS,
         orders: str | Sequence[Sequence[int]] = "chronological",
         evaluate: str = "matrix",
+        self_training: object = None,
     ) -> None:
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
@@ -128,6 +137,7 @@ class DaysScenario:
         self.calibration_repetitions = int(calibration_repetitions)
         self.settings = tuple(settings)
         self.orders = orders if isinstance(orders, str) else explicit_orders(orders)
+        self.self_training = SelfTraining.from_config(self_training)
 
     def orders_for(self, n_days: int) -> list[tuple[int, ...]]:
         days = tuple(range(n_days))
@@ -160,7 +170,8 @@ class DaysScenario:
         Args:
             experiences: day index -> experience, normalized for these orders (the ``frozen``
                 source depends on the first day, so all orders given share their first day when
-                it is used).
+                it is used); for a label-free setting with each day's own calibration
+                statistics (:func:`deltacl.scenarios.adaptation.norm_source_for`).
             orders: day orders (tuples of day indices).
             facts: the columns every row shares (subject, learner, classes, ...).
             features: the test features already computed for these experiences (e.g. by another
@@ -181,6 +192,7 @@ class DaysScenario:
         evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
         final: dict[tuple[int, ...], Learner] = {}
         features = features if features is not None else TestFeatures()
+        pseudo: dict[tuple[int, ...], PseudoLabels] = {}  # self_training: what each step added
         rule = ""
 
         def visit(prefix: tuple[int, ...], learner: Learner) -> None:
@@ -197,10 +209,13 @@ class DaysScenario:
             elif setting == "joint":
                 learner.fit(torch.cat([experiences[d].calibration.x for d in prefix]), torch.cat([experiences[d].calibration.y for d in prefix]))
                 timings["fit_s"] += time.perf_counter() - start
-            rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+            elif setting == "self_training":
+                pseudo[prefix] = self_train_day(learner, exp.calibration, self.self_training)
+                timings["update_s"] += time.perf_counter() - start
+            rule = {"batch": "none", "renormalize": "none", "self_training": learner.update_rule, "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
             kids = children[prefix]
             wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
-            if setting == "batch" and step > 0:  # the day-1 model: reuse its scores
+            if setting in ("batch", "renormalize") and step > 0:  # the day-1 model (each day's own normalization does not depend on the prefix): reuse its scores
                 root = evaluations[prefix[:1]]
                 missing = [d for d in wanted if d not in root]
                 root.update({d: self._test(learner, experiences[d], n_classes, timings, features) for d in missing})
@@ -218,10 +233,10 @@ class DaysScenario:
         results = []
         for order in orders:
             order = tuple(order)
-            results.append(self._collect(order, evaluations, final[order], rule, setting, facts, timings if not results else {}))
+            results.append(self._collect(order, evaluations, final[order], rule, setting, facts, timings if not results else {}, pseudo))
         return results
 
-    def _collect(self, order, evaluations, learner, rule, setting, facts: StreamFacts, timings) -> StreamResult:
+    def _collect(self, order, evaluations, learner, rule, setting, facts: StreamFacts, timings, pseudo) -> StreamResult:
         n = len(order)
         values = np.full((n, n), np.nan)
         rows: list[ResultRow] = []
@@ -230,6 +245,7 @@ class DaysScenario:
         position_of = {day: i for i, day in enumerate(order)}
         for step in range(n):
             node = evaluations[order[: step + 1]]
+            added = pseudo.get(order[: step + 1], PseudoLabels())
             if self.evaluate == "summary" and step < n - 1:  # this order's cells only (the node may hold more)
                 node = {d: node[d] for d in order[step : step + 2]}
             for day in sorted(node, key=position_of.__getitem__):
@@ -240,6 +256,7 @@ class DaysScenario:
                     rows.append(facts.row(
                         order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
                         day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
+                        pseudo_labelled=added.count, pseudo_label_accuracy=added.accuracy,
                     ))
         return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 

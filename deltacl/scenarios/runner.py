@@ -12,6 +12,7 @@ the per-setting metrics :func:`deltacl.metrics.summarize`.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -32,6 +33,7 @@ from deltacl.learners.memory import check_memory
 from deltacl.loggers.base import Logger
 from deltacl.metrics.summary import summarize
 from deltacl.scenarios import checkpoint
+from deltacl.scenarios.adaptation import norm_source_for
 from deltacl.scenarios.days import DaysScenario, TestFeatures, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
@@ -136,17 +138,19 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         save_projection_sample(run_dir / "kpca" / f"{subject}.pt", days, config.norm_source, signal_meta["class_names"])
         window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
         facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)
-        group_inputs: dict[str, tuple[dict, TestFeatures]] = {}  # normalized once per group, shared by its settings
+        group_inputs: dict[tuple[str, str], tuple[dict, TestFeatures]] = {}  # normalized once per group and source, shared by its settings
         for group, setting in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}")
-            if group.name not in group_inputs:
-                group_inputs = {group.name: ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source)}, TestFeatures())}
-            experiences, features = group_inputs[group.name]
+            source = norm_source_for(setting, config.norm_source)  # the label-free settings: each day's own calibration statistics
+            if (group.name, source) not in group_inputs:  # keep only this group's inputs (one per normalization source)
+                group_inputs = {k: v for k, v in group_inputs.items() if k[0] == group.name}
+                group_inputs[(group.name, source)] = ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], source)}, TestFeatures())
+            experiences, features = group_inputs[(group.name, source)]
             first_day = group.orders[0][0]
             params = {}
             if config.selection is not None:
                 params, _ = select_hyperparameters(run_dir / "selection", subject, first_day, experiences[first_day], config, logger)
-            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), facts, features)
+            results = scenario.run_orders(experiences, group.orders, setting, lambda: make_learner(**params), dataclasses.replace(facts, norm_source=str(source)), features)
             first, order = results[0], group.orders[0]
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
@@ -154,7 +158,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
                 last = experiences[order[-1]]
                 checkpoint.save_checkpoint(
                     ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting), first.learner,
-                    subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta,
+                    subject=last.subject, stats=last.stats, norm_source=str(source), chain=chain, signal_meta=signal_meta,
                 )
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
             store.write(unit, [row for r in results for row in r.rows])

@@ -41,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, fields, make_dataclass
+from dataclasses import MISSING, dataclass, fields, make_dataclass
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -88,6 +88,13 @@ class ResultRow:
     hop_ms: float
     seed: int
     hyperparameters: str
+    # -- columns added later: each has a default, the value of a row written before it existed
+    #: ``self_training``: windows pseudo-labelled and added at this step (0 for every other
+    #: setting and for the first day)
+    pseudo_labelled: int = 0
+    #: fraction of those windows whose pseudo-label equals the true label (analysis only: the
+    #: learner never sees the labels); NaN when none were added
+    pseudo_label_accuracy: float = math.nan
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -95,14 +102,26 @@ class ResultRow:
 
     @classmethod
     def from_csv_dict(cls, row: dict[str, str]) -> "ResultRow":
-        """A text row (as :func:`check_rows` returns it) parsed into its types."""
-        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls)})
+        """A text row (as :func:`check_rows` returns it) parsed into its types; a column added
+        after the row was written takes its default."""
+        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls) if f.name in row})
 
 
-_PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
+def _parse_float(text: str) -> float:
+    """``float(text)``; NaN is always the one object ``math.nan`` (as the defaults), so that two
+    rows holding NaN compare equal (tuples compare by identity first)."""
+    value = float(text)
+    return math.nan if math.isnan(value) else value
+
+
+_PARSE = {"str": str, "int": int, "float": _parse_float}  # field annotations are strings here (``from __future__``)
 
 #: Columns of results.csv, in order.
 COLUMNS = tuple(f.name for f in fields(ResultRow))
+
+#: Columns added after the first results were written, with the text of their default: a part
+#: or results.csv written before one existed (a header without it) still reads, as the default.
+ADDED_COLUMNS = {f.name: str(f.default) for f in fields(ResultRow) if f.default is not MISSING}
 
 
 #: The columns every row of one subject's streams shares (the run's facts, not a result).
@@ -203,7 +222,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "pseudo_labelled")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -225,9 +244,10 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         header = tuple(reader.fieldnames or ())
-        if header != COLUMNS:
+        if header != COLUMNS[: len(header)] or len(header) < len(COLUMNS) - len(ADDED_COLUMNS):  # older files lack added columns
             raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
-        rows = list(reader)
+        missing = {name: text for name, text in ADDED_COLUMNS.items() if name not in header}
+        rows = [{**row, **missing} for row in reader] if missing else list(reader)
     except csv.Error as exc:
         raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
     if unit is not None and not rows:
@@ -249,6 +269,7 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", repr(row["accuracy"])) from None
         if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
+        _check_pseudo_labels(path, line, row)
         try:
             params = json.loads(row["hyperparameters"])
         except ValueError:
@@ -258,6 +279,21 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
         if unit is not None and unit not in _units_of(row):
             raise DataFormatError(path, f"line {line}", f"a row of the unit {unit}", f"{row['subject']}, {row['order']}, {row['setting']}, {row['learner']}")
     return rows
+
+
+def _check_pseudo_labels(path: Path, line: int, row: dict[str, str]) -> None:
+    """``pseudo_labelled >= 0``; ``pseudo_label_accuracy`` in [0, 1], NaN (or empty) when none were added."""
+    if int(row["pseudo_labelled"]) < 0:
+        raise DataFormatError(path, f"line {line}: pseudo_labelled", "an integer >= 0", row["pseudo_labelled"])
+    text = row["pseudo_label_accuracy"]
+    try:
+        value = float(text) if text else math.nan
+    except ValueError:
+        value = -1.0
+    if not (0.0 <= value <= 1.0 or (math.isnan(value) and int(row["pseudo_labelled"]) == 0)):
+        raise DataFormatError(path, f"line {line}: pseudo_label_accuracy", "a number in [0, 1] (NaN when no window was pseudo-labelled)", repr(text))
+    if not text:  # empty reads as NaN: written back as such
+        row["pseudo_label_accuracy"] = "nan"
 
 
 def _units_of(row: dict[str, str]) -> tuple[str, str]:

@@ -1,11 +1,14 @@
-"""``ResultRow``: results.csv written before the typed row reads back, and writes back byte for byte."""
+"""``ResultRow``: results.csv written before the typed row reads back, and writes back byte for byte
+(with the columns added since at their defaults)."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 
 from deltacl.errors import DataFormatError
-from deltacl.scenarios.store import COLUMNS, ResultRow, ResultStore, StreamFacts, UnitKey, check_rows, order_groups, rows_to_csv, unit_names
+from deltacl.scenarios.store import ADDED_COLUMNS, COLUMNS, ResultRow, ResultStore, StreamFacts, UnitKey, check_rows, order_groups, rows_to_csv, unit_names
 
 #: two rows in the format written before ResultRow existed (main at 642acf8: same header, same value text)
 OLD_RESULTS = (
@@ -21,8 +24,11 @@ def test_an_old_results_csv_reads_into_typed_rows_and_writes_back_identically(tm
     path.write_text(OLD_RESULTS)
     rows = [ResultRow.from_csv_dict(r) for r in check_rows(path)]
     assert [(r.setting, r.step, r.accuracy, r.window_ms) for r in rows] == [("batch", 0, 0.9166666666666666, 200.0), ("incremental", 2, 1.0, 200.0)]
-    assert rows_to_csv(rows) == OLD_RESULTS
-    assert tuple(OLD_RESULTS.split("\n")[0].split(",")) == COLUMNS
+    header, *lines = OLD_RESULTS.splitlines()
+    added = "".join(f",{name}" for name in ADDED_COLUMNS), "".join(f",{text}" for text in ADDED_COLUMNS.values())
+    assert rows_to_csv(rows) == "\n".join([header + added[0], *(line + added[1] for line in lines)]) + "\n"
+    assert tuple(header.split(",")) + tuple(ADDED_COLUMNS) == COLUMNS
+    assert all(r.pseudo_labelled == 0 and math.isnan(r.pseudo_label_accuracy) for r in rows)  # the neutral values
 
 
 def test_rows_are_made_from_the_stream_facts_and_stored_under_their_unit(tmp_path):
