@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from matplotlib.figure import Figure
 
-SETTING_COLORS = {"batch": "#d95f02", "incremental": "#1b9e77", "joint": "#7570b3"}
+SETTING_COLORS = {"batch": "#d95f02", "renormalize": "#e6ab02", "self_training": "#e7298a", "incremental": "#1b9e77", "joint": "#7570b3"}
 
 
 def per_day_boxplots(rows: list[dict], learners: list[str], settings: list[str]):

@@ -54,8 +54,10 @@ class StoredResults:
         return sorted(set(self.columns.get("learner", [])))
 
     def settings(self) -> list[str]:
+        from deltacl.scenarios.days import SETTINGS
+
         present = set(self.columns.get("setting", []))
-        return [s for s in ("batch", "incremental", "joint") if s in present]
+        return [s for s in SETTINGS if s in present]
 
     def per_day_rows(self) -> list[dict]:
         """Rows of ``R[j, j]``: each day tested right after its own experience."""
