@@ -22,7 +22,7 @@ import torch
 
 from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.report import figures
+from deltacl.report import adaptation, figures
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
@@ -219,6 +219,8 @@ def write_tables(results, out: Path) -> list[Path]:
         lines = [f"| {r['comparison']} | {r['n']} | {r['median_difference']:+.4f} | {r['statistic']:.1f} | {r['p_value']:.3g} | {r['effect_size']:+.2f} |" for r in stats]
         written.append(write_markdown(out / "statistics.md", "| comparison | n | median diff | W | p | effect size (rank-biserial) |", lines))
     written.append(write_csv(out / "accuracy_per_day.csv", per_day_table_rows(results)))
+    if adaptation.holds_study(results.settings()):  # renormalize / self_training rows: the label-free adaptation study
+        written.extend(adaptation.write_adaptation_report(results.per_day_rows(), out, f"label-free adaptation - subject(s) {', '.join(sorted(set(results.columns['subject'])))}"))
     return written
 
 

@@ -188,3 +188,17 @@ def test_the_row_checks_accept_nan_and_refuse_bad_pseudo_label_columns(tmp_path,
     path.write_text("\n".join([*text[:-1], bad]) + "\n")
     with pytest.raises(DataFormatError, match="pseudo_label_accuracy"):
         check_rows(path)
+
+
+def test_the_report_writes_the_study_tables_and_figure(tmp_path):
+    from deltacl.report.adaptation import write_adaptation_report
+    from deltacl.report.results import load_results
+
+    study(tmp_path, ["batch", "renormalize", "self_training", "incremental"], norm_source="frozen", self_training={"threshold": 0.1})
+    results = load_results([tmp_path])
+    written = write_adaptation_report(results.per_day_rows(), tmp_path / "report", "test")
+    assert sorted(p.name for p in written) == ["adaptation.csv", "adaptation.md", "adaptation.png", "adaptation_pseudo_labels.csv", "adaptation_pseudo_labels.md"]
+    with open(tmp_path / "report" / "adaptation.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [r["setting"] for r in table] == ["batch", "renormalize", "self_training", "incremental"]
+    assert results.settings() == ["batch", "renormalize", "self_training", "incremental"]
