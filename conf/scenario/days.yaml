@@ -5,5 +5,5 @@ settings: [batch, incremental, joint]  # side by side on identical test repetiti
 orders: chronological             # chronological | reverse | all | [[0,1,2,...], ...]
 evaluate: matrix                  # matrix: every day after every experience | summary: only what per-day, ACC, BWT, FWT need
 self_training:                    # the self_training setting (label-free: the day's calibration windows labelled by the model)
-  threshold: 0.5                  # margin (best minus second-best confidence, 1.0 = one class apart) a window needs; >= 0
+  threshold: 0.1                  # margin (best minus second-best confidence, 1.0 = one class apart) a window needs; >= 0
   class_cap: 1.0                  # each class keeps at most ceil(class_cap * n / c) of a day's n windows (1.0 = a balanced share)

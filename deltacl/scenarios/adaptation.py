@@ -93,7 +93,7 @@ class SelfTraining:
     deltacl.errors.ConfigError: scenario.self_training.threshold: expected a margin >= 0 (best minus second-best confidence), got -0.1
     """
 
-    threshold: float = 0.5
+    threshold: float = 0.1
     class_cap: float = 1.0
 
     @classmethod

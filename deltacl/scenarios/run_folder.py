@@ -249,14 +249,14 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
 #: result settings added after folders were written, with the value that gives the results of
 #: the code before them: a stored fingerprint without such a key holds this value (so an old
 #: folder resumes under the new default, and is refused under any other value)
-ADDED_KEYS = {"scenario.self_training.threshold": 0.5, "scenario.self_training.class_cap": 1.0}
+ADDED_KEYS = {"scenario.self_training.threshold": 0.1, "scenario.self_training.class_cap": 1.0}
 
 
 def differences(old: dict, new: dict) -> list[str]:
     """``["learner.lam: 1.0 -> 1000.0", ...]`` for every dotted key whose value differs (a key
     of :data:`ADDED_KEYS` that ``old`` lacks counts as its value there).
 
-    >>> differences({"scenario": {"orders": "all"}}, {"scenario": {"orders": "all", "self_training": {"threshold": 0.5, "class_cap": 1.0}}})
+    >>> differences({"scenario": {"orders": "all"}}, {"scenario": {"orders": "all", "self_training": {"threshold": 0.1, "class_cap": 1.0}}})
     []
     """
     a, b = flatten(old), flatten(new)

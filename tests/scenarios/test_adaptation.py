@@ -174,6 +174,10 @@ def test_the_config_holds_the_self_training_defaults(compose):
     rule = DaysScenario(**{k: v for k, v in cfg.scenario.items() if k != "_target_"}).self_training
     assert rule == SelfTraining(float(cfg.scenario.self_training.threshold), float(cfg.scenario.self_training.class_cap))
     assert str(norm_source_for("batch", NormSource.FROZEN)) == "frozen"
+    assert rule == SelfTraining()  # the defaults: the code's, the config's and an old run folder's (ADDED_KEYS) agree
+    from deltacl.scenarios.run_folder import ADDED_KEYS
+
+    assert {k: v for k, v in ADDED_KEYS.items() if k.startswith("scenario.self_training.")} == {f"scenario.self_training.{k}": v for k, v in vars(rule).items()}
 
 
 def test_the_row_checks_accept_nan_and_refuse_bad_pseudo_label_columns(tmp_path, days):
