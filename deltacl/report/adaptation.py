@@ -158,7 +158,7 @@ def adaptation_figure(rows: list[dict], title: str = ""):
     right.set_ylabel("self_training - renormalize (accuracy)")
     right.set_title("each self-training step: where it fails", fontsize=10)
     if records:
-        right.legend(fontsize=8, loc="lower right")
+        right.legend(fontsize=8, loc="best")
     right.grid(alpha=0.3)
     if title:
         fig.suptitle(title, fontsize=11)
