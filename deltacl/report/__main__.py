@@ -22,7 +22,7 @@ import torch
 
 from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.report import figures
+from deltacl.report import adaptation, figures
 from deltacl.report.budget import write_budget_report
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.results import load_results
@@ -221,6 +221,8 @@ def write_tables(results, out: Path) -> list[Path]:
         written.append(write_markdown(out / "statistics.md", "| comparison | n | median diff | W | p | effect size (rank-biserial) |", lines))
     written.append(write_csv(out / "accuracy_per_day.csv", per_day_table_rows(results)))
     written.extend(write_budget_report(results, out))  # the calibration budget study, when the rows hold one
+    if adaptation.holds_study(results.settings()):  # renormalize / self_training rows: the label-free adaptation study
+        written.extend(adaptation.write_adaptation_report(results.per_day_rows(), out, f"label-free adaptation - subject(s) {', '.join(sorted(set(results.columns['subject'])))}"))
     return written
 
 

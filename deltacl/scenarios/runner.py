@@ -33,6 +33,7 @@ from deltacl.learners.memory import check_memory
 from deltacl.loggers.base import Logger
 from deltacl.metrics.summary import summarize
 from deltacl.scenarios import checkpoint
+from deltacl.scenarios.adaptation import norm_source_for
 from deltacl.scenarios.budget import repetition_seconds
 from deltacl.scenarios.days import DaysScenario, TestFeatures, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
@@ -143,13 +144,16 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
         window_ms, hop_ms = chain.effective_ms(signal_meta["fs"])  # as used: rounded to whole samples at this fs when configured
         facts = StreamFacts(subject, config.learner_name, n_classes, str(config.norm_source), chain.mode, window_ms, hop_ms, config.seed)
         seconds = repetition_seconds([d.windows.labels for d in days], [d.windows.repetitions for d in days], window_ms, hop_ms)
-        group_inputs: dict[tuple[str, int], tuple[dict, TestFeatures]] = {}  # normalized once per group and budget, shared by its settings
+        group_inputs: dict[tuple[str, int, str], tuple[dict, TestFeatures]] = {}  # normalized once per group, budget and source, shared by its settings
         for group, setting, later in pending:
             bar.set_postfix_str(f"{subject} {setting} {group.name}" + (f" later={later}" if not budget.scalar else ""))
-            if (group.name, later) not in group_inputs:
-                group_inputs = {(group.name, later): ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], config.norm_source, splits[later])}, TestFeatures())}
-            experiences, features = group_inputs[(group.name, later)]
-            unit_facts = dataclasses.replace(facts, later_repetitions=later, labelled_s_per_day=later * n_classes * seconds)
+            source = norm_source_for(setting, config.norm_source)  # the label-free settings: each day's own calibration statistics
+            key = (group.name, later, source)
+            if key not in group_inputs:  # keep only this group's inputs (one per budget and normalization source)
+                group_inputs = {k: v for k, v in group_inputs.items() if k[0] == group.name}
+                group_inputs[key] = ({exp.day: exp for exp in experiences_for_order(days, group.orders[0], source, splits[later])}, TestFeatures())
+            experiences, features = group_inputs[key]
+            unit_facts = dataclasses.replace(facts, norm_source=str(source), later_repetitions=later, labelled_s_per_day=later * n_classes * seconds)
             first_day = group.orders[0][0]
             params = {}
             if config.selection is not None:
@@ -162,7 +166,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
                 last = experiences[order[-1]]
                 checkpoint.save_checkpoint(
                     ckpt_dir / checkpoint.checkpoint_name(subject, order_name(order), setting, unit.budget), first.learner,
-                    subject=last.subject, stats=last.stats, norm_source=config.norm_source, chain=chain, signal_meta=signal_meta,
+                    subject=last.subject, stats=last.stats, norm_source=str(source), chain=chain, signal_meta=signal_meta,
                 )
             # the part marks the unit done: written last, so a kill never leaves a done unit without its checkpoint
             store.write(unit, [row for r in results for row in r.rows])

@@ -96,6 +96,12 @@ class ResultRow:
     #: labelled seconds recorded per later day: ``later_repetitions x n_classes x`` the mean
     #: span of one repetition's windows (:func:`deltacl.scenarios.budget.repetition_seconds`); -1.0: before the column
     labelled_s_per_day: float = -1.0
+    #: ``self_training``: windows pseudo-labelled and added at this step (0 for every other
+    #: setting and for the first day)
+    pseudo_labelled: int = 0
+    #: fraction of those windows whose pseudo-label equals the true label (analysis only: the
+    #: learner never sees the labels); NaN when none were added
+    pseudo_label_accuracy: float = math.nan
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -108,11 +114,17 @@ class ResultRow:
         return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls) if f.name in row or f.name not in DEFAULTS})
 
 
-_PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
+def _parse_float(text: str) -> float:
+    """``float(text)``; NaN is always the one object ``math.nan`` (as the defaults), so that two
+    rows holding NaN compare equal (tuples compare by identity first)."""
+    value = float(text)
+    return math.nan if math.isnan(value) else value
+
+
+_PARSE = {"str": str, "int": int, "float": _parse_float}  # field annotations are strings here (``from __future__``)
 
 #: Columns of results.csv, in order.
 COLUMNS = tuple(f.name for f in fields(ResultRow))
-
 
 #: The columns every row of one subject's streams shares (the run's facts, not a result).
 FACT_COLUMNS = ("subject", "learner", "n_classes", "norm_source", "filter_mode", "window_ms", "hop_ms", "seed", "later_repetitions", "labelled_s_per_day")
@@ -225,7 +237,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -275,6 +287,7 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", repr(row["accuracy"])) from None
         if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
+        _check_pseudo_labels(path, line, row)
         try:
             params = json.loads(row["hyperparameters"])
         except ValueError:
@@ -284,6 +297,21 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
         if unit is not None and unit not in _units_of(row):
             raise DataFormatError(path, f"line {line}", f"a row of the unit {unit}", f"{row['subject']}, {row['order']}, {row['setting']}, {row['learner']}")
     return rows
+
+
+def _check_pseudo_labels(path: Path, line: int, row: dict[str, str]) -> None:
+    """``pseudo_labelled >= 0``; ``pseudo_label_accuracy`` in [0, 1], NaN (or empty) when none were added."""
+    if int(row["pseudo_labelled"]) < 0:
+        raise DataFormatError(path, f"line {line}: pseudo_labelled", "an integer >= 0", row["pseudo_labelled"])
+    text = row["pseudo_label_accuracy"]
+    try:
+        value = float(text) if text else math.nan
+    except ValueError:
+        value = -1.0
+    if not (0.0 <= value <= 1.0 or (math.isnan(value) and int(row["pseudo_labelled"]) == 0)):
+        raise DataFormatError(path, f"line {line}: pseudo_label_accuracy", "a number in [0, 1] (NaN when no window was pseudo-labelled)", repr(text))
+    if not text:  # empty reads as NaN: written back as such
+        row["pseudo_label_accuracy"] = "nan"
 
 
 def _units_of(row: dict[str, str]) -> tuple[str, ...]:

@@ -1,6 +1,9 @@
-"""``ResultRow``: results.csv written before the typed row reads back, and writes back byte for byte."""
+"""``ResultRow``: results.csv written before the typed row reads back, and writes back byte for byte
+(with the columns added since at their defaults)."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 
@@ -24,6 +27,7 @@ def test_an_old_results_csv_reads_into_typed_rows_and_writes_back_identically(tm
     assert rows_to_csv(rows) == OLD_RESULTS
     old_header = tuple(OLD_RESULTS.split("\n")[0].split(","))  # COLUMNS less the columns appended since, each with a default
     assert old_header == COLUMNS[: len(old_header)] and all(name in DEFAULTS for name in COLUMNS[len(old_header):])
+    assert all(r.pseudo_labelled == 0 and math.isnan(r.pseudo_label_accuracy) for r in rows)  # the neutral values
 
 
 def test_rows_are_made_from_the_stream_facts_and_stored_under_their_unit(tmp_path):
