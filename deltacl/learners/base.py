@@ -14,6 +14,11 @@ A :class:`Learner` works on feature tensors ``x: (n, d)`` and integer labels ``y
 Labels are arbitrary non-negative integers; a label never seen before may arrive in
 ``update`` and gets a new class column.
 
+Optional: ``forget(x, y, age=0)`` removes a block an earlier ``fit``/``update`` added, exactly
+(the RLSC family: a rank-``k`` Cholesky downdate); the days scenario's ``memory_days`` window
+uses it (:mod:`deltacl.scenarios.memory`). The default raises ``NotImplementedError``
+(:meth:`Learner.can_forget` says whether a class has it): the window then re-fits on the kept days.
+
 A learner class also describes itself, so that model selection, the runner and the checks
 take the class and never branch on its name:
 
@@ -81,6 +86,20 @@ class Learner(ABC):
     @abstractmethod
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> "Learner":
         """Restore from :meth:`state_dict`."""
+
+    def forget(self, x: torch.Tensor, y: torch.Tensor, age: int = 0) -> "Learner":
+        """Remove the block ``x: (k, d)``, ``y: (k,)`` that an earlier ``fit`` / ``update`` added,
+        ``age`` updates ago (``age`` forgetting steps have scaled its contribution since: a
+        learner with a forgetting factor ``beta`` removes ``beta^age`` of it). Afterwards the
+        model equals one that never saw the block. Classes stay, even when the block held the
+        last windows of one (they were seen; what a learner then predicts for them is its own).
+        Optional; the default raises ``NotImplementedError``."""
+        raise NotImplementedError(f"{type(self).__name__} has no exact forget (removal of a block)")
+
+    @classmethod
+    def can_forget(cls) -> bool:
+        """Whether the class implements :meth:`forget`."""
+        return cls.forget is not Learner.forget
 
     # -- what the class says about itself (module docstring) ------------------------------
     #: constructor arguments that make ``fit`` on ~100 windows take milliseconds

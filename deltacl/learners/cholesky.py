@@ -44,6 +44,12 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
   ``gram <- beta gram + X^T X`` and its Cholesky factor, with an ``ok`` flag instead of an
   exception so that a branch-free program can keep the old state; :func:`update_targets` is
   its twin for ``b <- beta b + X^T Y``. Both compile with TorchScript.
+* :func:`downdate` — its inverse, the exact rank-``k`` *downdate* that removes a block again:
+  ``gram <- gram - w X^T X`` and the factor of the result (``w = beta^age``, the weight the block
+  carries after ``age`` forgetting steps), with the same ``ok`` flag; ``ok`` is false unless the
+  result is positive definite *beyond the rounding of the subtraction* (see its docstring);
+  :func:`downdate_targets` is its twin for ``b <- b - w X^T Y``.
+  :meth:`DeferredFactor.remove_block` raises on a failed downdate and leaves the state as it was.
 * :func:`rank_k_update` — a block of ``k`` samples: re-factor ``beta R^T R + X^T X``. Only
   the upper triangle of the Gram is formed, block column by block column, skipping the zero
   lower part of ``R`` (:func:`gram_upper`): ``~k m^2 + 2 m^3 / 3`` flops instead of
@@ -69,6 +75,9 @@ Example:
     True
     >>> bool(refactor(-a, x[None], 1.0)[2])  # not positive definite: ok is False, nothing raised
     False
+    >>> gram3, r3, ok = downdate(gram.clone(), x[None], 1.0)  # and back: 0.5 A
+    >>> bool(ok) and bool(torch.allclose(r3.T @ r3, 0.5 * a))
+    True
 """
 
 from __future__ import annotations
@@ -107,7 +116,7 @@ def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0
     return gram
 
 
-def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block: int = 128) -> torch.Tensor:
+def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block: int = 128, negate: bool = False) -> torch.Tensor:
     """``out <- beta * out + X^T X`` in place, on and above the diagonal blocks only.
 
     Args:
@@ -116,13 +125,15 @@ def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block:
         x: ``(k, m)`` samples.
         beta: weight of the old ``out``.
         block: block-column width, as in :func:`gram_upper`.
+        negate: ``out <- beta * out - X^T X`` instead (the downdate, :func:`downdate`).
     Returns:
         ``out``.
     """
     m = out.shape[0]
+    alpha = -1.0 if negate else 1.0
     for c0 in range(0, m, block):
         c1 = min(m, c0 + block)
-        out[:c1, c0:c1].addmm_(x[:, :c1].t(), x[:, c0:c1], beta=beta)
+        out[:c1, c0:c1].addmm_(x[:, :c1].t(), x[:, c0:c1], beta=beta, alpha=alpha)
     return out
 
 
@@ -166,6 +177,54 @@ def refactor(gram: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> Tuple[to
     # m^2 entries cannot overflow; it is finite exactly when every entry is. A non-finite
     # Gram gives a non-finite factor (NaN/Inf propagate through potrf) or info != 0.
     return gram, factor, (info == 0) & torch.isfinite(factor.sum())
+
+
+#: :func:`downdate` refuses a result whose smallest pivot ``R_ii^2`` is below this many
+#: ``m * eps * max_i A_ii`` of the Gram before the subtraction (rounding of ``A - X^T X``)
+DOWNDATE_MARGIN = 16.0
+
+
+def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The rank-``k`` downdate: ``gram <- gram - weight * X^T X`` and its upper Cholesky factor.
+
+    Removes a block that :func:`refactor` added (``weight = beta^age`` when ``age`` forgetting
+    steps have scaled it since). Method: the downdated Gram itself is re-factored (one LAPACK
+    ``potrf``), not the old factor rotated. The Gram is known exactly (it is kept:
+    :class:`DeferredFactor`), so the result is the factor of ``A - w X^T X + E`` with
+    ``|E_ij| <= eps (|A_ij| + w |X^T X|_ij)`` (one rounding per entry), the bound a hyperbolic
+    rotation downdate attains only in its best case, and the error does not compound along a
+    chain of rotations. What cancellation can do is make a nearly singular result meaningless, so
+    ``ok`` also requires every pivot ``R_ii^2`` (the Schur complements, each ``>=`` the smallest
+    eigenvalue) to exceed :data:`DOWNDATE_MARGIN` ``* m * eps * max_i A_ii``: below that the
+    result is within rounding of singular and is refused. For RLSC the kept information is
+    ``>= lambda I`` (scaled by the forgetting) in exact arithmetic, so a refusal means a block
+    that was never added (or was already removed).
+
+    Args:
+        gram: ``(m, m)`` Gram (upper triangle read and updated, in place: pass new storage).
+        x: ``(k, m)`` samples to remove.
+        weight: their weight in ``gram`` (``beta^age``; 1.0 without forgetting).
+    Returns:
+        ``(gram (m, m), factor (m, m) upper, ok)``, ``ok`` a 0-d bool as in :func:`refactor`.
+
+    Example:
+        >>> g = torch.eye(3, dtype=torch.float64) * 2
+        >>> bool(downdate(g.clone(), torch.ones(1, 3, dtype=torch.float64))[2])  # 2I - 11^T: not PD
+        False
+    """
+    m = gram.shape[0]
+    scale = gram.diagonal().abs().max()
+    gram = add_gram_upper(gram, x * math.sqrt(weight), beta=1.0, negate=True)
+    factor, info = torch.linalg.cholesky_ex(gram, upper=True)
+    floor = DOWNDATE_MARGIN * m * 2.220446049250313e-16 * scale
+    pivots = factor.diagonal()
+    ok = (info == 0) & torch.isfinite(factor.sum()) & (pivots * pivots).min().ge(floor)
+    return gram, factor, ok
+
+
+def downdate_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor, weight: float = 1.0) -> torch.Tensor:
+    """``b <- b - weight * X^T Y``: :func:`update_targets` undone (new storage)."""
+    return torch.addmm(targets, x.t(), onehot, alpha=-weight)
 
 
 def update_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
@@ -336,6 +395,23 @@ class DeferredFactor:
         gram, factor, ok = refactor(self._current_gram(), x, beta)
         if not bool(ok):
             raise FloatingPointError("the regularized Gram matrix is not positive definite: increase lambda or check the features for NaN/Inf")
+        return self._adopt(gram, factor)
+
+    def remove_block(self, x: torch.Tensor, weight: float = 1.0) -> torch.Tensor:
+        """``A <- A - weight X^T X``: a block added earlier removed again (:func:`downdate`).
+
+        ``weight = beta^age`` for a block added ``age`` forgetting steps ago. Pending samples are
+        folded in first. Returns the new upper factor ``(m, m)``. All or nothing: when the
+        downdate is refused (the result is not positive definite beyond rounding: a block that
+        was never added, or a wrong weight) it raises ``FloatingPointError`` and the state is
+        exactly as before.
+        """
+        gram, factor, ok = downdate(self._current_gram(), x, weight)
+        if not bool(ok):
+            raise FloatingPointError(
+                "the downdated Gram matrix is not positive definite beyond rounding: the block removed was "
+                "not added to this model (or with another weight / forgetting age)"
+            )
         return self._adopt(gram, factor)
 
     def _current_gram(self) -> torch.Tensor:

@@ -34,7 +34,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, solve, update_targets
+from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
 
@@ -182,6 +182,41 @@ class RLSC(Learner):
         self.targets = update_targets(self.targets, phi, one_hot(y, self.classes), beta)
         self.weights = solve(self.factor, self.targets)
         self.n_seen += int(x.shape[0])
+        return self
+
+    def forget(self, x: torch.Tensor, y: torch.Tensor, age: int = 0) -> "RLSC":
+        """Exact removal of a block ``x: (k, d)`` added ``age`` updates ago: a rank-``k`` downdate.
+
+        ``A <- A - w Phi^T Phi``, ``b <- b - w Phi^T Y`` with ``w = forgetting^age`` (the weight
+        the block carries after ``age`` forgetting steps: exact with forgetting too), then
+        ``W = A^{-1} b`` (:func:`~deltacl.learners.cholesky.downdate`). With ``forgetting = 1``
+        the result equals batch RLSC on what is left. The regularizer ``lambda I`` (scaled by
+        the forgetting steps) is never removed, so ``A`` stays positive definite; a block that
+        was not added (or a wrong ``age``) can make the downdate fail: ``FloatingPointError``,
+        the model unchanged. Classes stay: a class whose windows were all removed keeps its
+        column, with ``b`` (so ``W``) zero up to rounding, i.e. a score of 0.
+
+        >>> x = torch.randn(30, 4, dtype=torch.float64); y = torch.arange(30) % 3
+        >>> m = RLSC(lam=0.1).fit(x[:20], y[:20]).update(x[20:], y[20:]).forget(x[:10], y[:10], age=1)
+        >>> bool(torch.allclose(m.weights, RLSC(lam=0.1).fit(x[10:], y[10:]).weights, atol=1e-10))
+        True
+        """
+        x, y = self._check_xy(x, y)
+        self._check_fitted()
+        if int(age) != age or age < 0:
+            raise ValueError(f"{type(self).__name__}.forget: age must be an integer >= 0, got {age!r}")
+        unknown = sorted(set(torch.unique(y).tolist()) - set(self.classes.tolist()))
+        if unknown:
+            raise ValueError(f"{type(self).__name__}.forget: labels {unknown} were never learned")
+        if x.shape[0] > self.n_seen:
+            raise ValueError(f"{type(self).__name__}.forget: {x.shape[0]} windows, but the model holds {self.n_seen}")
+        weight = self.forgetting ** int(age)
+        phi = self.transform(x)
+        self.factor  # fold samples deferred by learn_one (so the kept Gram is current)
+        self._deferred.remove_block(phi, weight)  # raises, state unchanged, on a failed downdate
+        self.targets = downdate_targets(self.targets, phi, one_hot(y, self.classes), weight)
+        self.weights = solve(self.factor, self.targets)
+        self.n_seen -= int(x.shape[0])
         return self
 
     def learn_one(self, x: torch.Tensor, y: int) -> "RLSC":

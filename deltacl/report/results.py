@@ -21,6 +21,10 @@ from deltacl.errors import DataFormatError
 
 #: What makes a row unique across runs.
 ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition")
+#: ... together with these, where a file has them (the value a file without one means):
+#: runs of a sweep over a hyperparameter (e.g. ``learner.forgetting``) or ``scenario.memory_days``
+#: share every :data:`ROW_KEY` and differ here.
+OPTIONAL_KEY = {"hyperparameters": "{}", "memory_days": "0"}
 
 
 #: numeric columns, converted once per file
@@ -109,7 +113,8 @@ def load_results(paths: list[str | Path]) -> StoredResults:
     seen: dict[tuple, tuple[float, Path]] = {}
     for run in runs:
         columns = read_columns(run / "results.csv")
-        keys = list(zip(*(columns[k] for k in ROW_KEY)))
+        n = len(columns["accuracy"])
+        keys = list(zip(*(columns[k] for k in ROW_KEY), *(columns.get(k, [v] * n) for k, v in OPTIONAL_KEY.items())))
         fresh = dict(zip(keys, zip(columns["accuracy"], itertools.repeat(run))))
         if len(fresh) == len(keys) and seen.keys().isdisjoint(fresh):  # the common case: no key seen twice
             seen.update(fresh)
@@ -119,7 +124,7 @@ def load_results(paths: list[str | Path]) -> StoredResults:
             for i, (key, accuracy) in enumerate(zip(keys, columns["accuracy"])):
                 if key in seen:
                     if repr(seen[key][0]) != repr(accuracy):
-                        raise DataFormatError(run / "results.csv", "accuracy", f"the same value as {seen[key][1]} for {dict(zip(ROW_KEY, key))}", accuracy)
+                        raise DataFormatError(run / "results.csv", "accuracy", f"the same value as {seen[key][1]} for {dict(zip((*ROW_KEY, *OPTIONAL_KEY), key))}", accuracy)
                     continue
                 seen[key] = (accuracy, run)
                 keep.append(i)

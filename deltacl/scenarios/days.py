@@ -35,6 +35,7 @@ from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
 from deltacl.scenarios.experiences import Experience
+from deltacl.scenarios.memory import MemoryWindow
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
 SETTINGS = ("batch", "incremental", "joint")
@@ -106,6 +107,8 @@ class DaysScenario:
         evaluate: ``"matrix"`` tests every day after every experience (the full accuracy
             matrix); ``"summary"`` tests only what per-day accuracy, ACC, BWT and FWT need
             (``R[j, j]``, ``R[j-1, j]`` and the last row) — far fewer rows for ``orders=all``.
+        memory_days: ``None`` keeps every day (the paper); ``N >= 1``: the model keeps only the
+            last ``N`` days (:mod:`deltacl.scenarios.memory`).
     """
 
     def __init__(
@@ -114,7 +117,9 @@ class DaysScenario:
         settings: Sequence[str] = SETTINGS,
         orders: str | Sequence[Sequence[int]] = "chronological",
         evaluate: str = "matrix",
+        memory_days: int | None = None,
     ) -> None:
+        self.memory = MemoryWindow(memory_days)
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
         self.evaluate = evaluate
@@ -192,12 +197,12 @@ class DaysScenario:
                 learner.fit(exp.calibration.x, exp.calibration.y)
                 timings["fit_s"] += time.perf_counter() - start
             elif setting == "incremental":
-                learner.update(exp.calibration.x, exp.calibration.y)
+                self.memory.incremental_step(learner, prefix, experiences)
                 timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":
-                learner.fit(torch.cat([experiences[d].calibration.x for d in prefix]), torch.cat([experiences[d].calibration.y for d in prefix]))
+                self.memory.refit(learner, prefix, experiences)
                 timings["fit_s"] += time.perf_counter() - start
-            rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+            rule = self.memory.update_rule(setting, learner)
             kids = children[prefix]
             wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
             if setting == "batch" and step > 0:  # the day-1 model: reuse its scores
@@ -240,6 +245,7 @@ class DaysScenario:
                     rows.append(facts.row(
                         order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
                         day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
+                        memory_days=self.memory.column(setting),
                     ))
         return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 

@@ -41,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, fields, make_dataclass
+from dataclasses import MISSING, dataclass, fields, make_dataclass
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -88,6 +88,9 @@ class ResultRow:
     hop_ms: float
     seed: int
     hyperparameters: str
+    #: ``scenario.memory_days``: the days the model keeps (:mod:`deltacl.scenarios.memory`);
+    #: 0 = every day (the paper, and always for ``batch``). Files written before it lack it: 0.
+    memory_days: int = 0
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -103,6 +106,16 @@ _PARSE = {"str": str, "int": int, "float": float}  # field annotations are strin
 
 #: Columns of results.csv, in order.
 COLUMNS = tuple(f.name for f in fields(ResultRow))
+
+#: Columns added after the first format (at the end, with a default): a file written before
+#: one of them lacks it, and its rows read with the default (the text written back has it).
+DEFAULTS = {f.name: str(f.default) for f in fields(ResultRow) if f.default is not MISSING}
+
+
+def older_header(header: tuple[str, ...]) -> bool:
+    """Whether ``header`` is :data:`COLUMNS` less some of the defaulted columns at its end."""
+    n = len(header)
+    return header == COLUMNS[:n] and all(name in DEFAULTS for name in COLUMNS[n:])
 
 
 #: The columns every row of one subject's streams shares (the run's facts, not a result).
@@ -203,7 +216,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "memory_days")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -225,9 +238,12 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         header = tuple(reader.fieldnames or ())
-        if header != COLUMNS:
+        if header != COLUMNS and not (header and older_header(header)):
             raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
         rows = list(reader)
+        if header != COLUMNS:  # an older file: the columns added since take their defaults
+            missing = {name: DEFAULTS[name] for name in COLUMNS[len(header):]}
+            rows = [row if None in row else {**row, **missing} for row in rows]
     except csv.Error as exc:
         raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
     if unit is not None and not rows:
