@@ -23,6 +23,10 @@ By :attr:`~deltacl.learners.base.Learner.update_rule`:
 * any other, native rule (``"fine_tune"``, ``"warm_start"``, ...): update changes the model
   and keeps every earlier class predictable.
 
+Learners that implement the optional ``forget`` (:meth:`~deltacl.learners.base.Learner.can_forget`):
+``forget`` undoes ``update`` (scores to 1e-8), for a small and a large block, and removing the
+first day's block after an update equals a fit on what is left.
+
 Example:
     >>> from deltacl.learners import RLSC
     >>> ran = check_learner(RLSC)
@@ -75,6 +79,8 @@ def checks_for(cls: type[Learner]) -> list[Check]:
         checks.append(check_native_update_changes_the_model_and_keeps_old_classes)
     if cls.update_rule == "exact" and callable(getattr(cls, "learn_one", None)):
         checks.append(check_learn_one_equals_fit_on_the_union)
+    if cls.can_forget():
+        checks.append(check_forget_undoes_update)
     return checks
 
 
@@ -323,4 +329,20 @@ def check_native_update_changes_the_model_and_keeps_old_classes(cls: type[Learne
         expect(hit > 0.5, f"class {c} is predicted on {hit:.2f} of its windows after the update (expected > 0.5)")
 
 
-__all__ = ["COMMON_CHECKS", "EXACT_TOL", "UNION_RULES", "check_learner", "checks_for", "toy_data"]
+def check_forget_undoes_update(cls: type[Learner]) -> None:
+    """``forget(update(b))`` scores like the model before the update (a 3-window block and a
+    large one), and ``fit(a)``, ``update(b)``, ``forget(a, age=1)`` like ``fit(b)``, to 1e-8."""
+    x, y = toy_data()
+    model = make(cls).fit(x[:60], y[:60])
+    before = model.scores(x)
+    for block in (slice(60, 63), slice(60, 120)):
+        model.update(x[block], y[block]).forget(x[block], y[block])
+        diff = max_difference(model.scores(x), before)
+        expect(diff <= EXACT_TOL, f"forget after update ({block.stop - block.start} windows) differs from the model before by {diff:.3g} (tolerance {EXACT_TOL:g})")
+    model.update(x[60:], y[60:]).forget(x[:60], y[:60], age=1)
+    diff = max_difference(model.scores(x), make(cls).fit(x[60:], y[60:]).scores(x))
+    if getattr(model, "forgetting", 1.0) == 1.0:
+        expect(diff <= EXACT_TOL, f"forgetting the fitted block differs from a fit on what is left by {diff:.3g} (tolerance {EXACT_TOL:g})")
+
+
+__all__ = ["COMMON_CHECKS", "EXACT_TOL", "UNION_RULES", "check_forget_undoes_update", "check_learner", "checks_for", "toy_data"]

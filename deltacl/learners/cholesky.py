@@ -184,7 +184,7 @@ def refactor(gram: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> Tuple[to
 DOWNDATE_MARGIN = 16.0
 
 
-def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0, margin: float = DOWNDATE_MARGIN) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The rank-``k`` downdate: ``gram <- gram - weight * X^T X`` and its upper Cholesky factor.
 
     Removes a block that :func:`refactor` added (``weight = beta^age`` when ``age`` forgetting
@@ -204,6 +204,7 @@ def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0) -> Tuple[
         gram: ``(m, m)`` Gram (upper triangle read and updated, in place: pass new storage).
         x: ``(k, m)`` samples to remove.
         weight: their weight in ``gram`` (``beta^age``; 1.0 without forgetting).
+        margin: the pivot floor in units of ``m * eps * max_i A_ii`` (:data:`DOWNDATE_MARGIN`).
     Returns:
         ``(gram (m, m), factor (m, m) upper, ok)``, ``ok`` a 0-d bool as in :func:`refactor`.
 
@@ -216,7 +217,7 @@ def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0) -> Tuple[
     scale = gram.diagonal().abs().max()
     gram = add_gram_upper(gram, x * math.sqrt(weight), beta=1.0, negate=True)
     factor, info = torch.linalg.cholesky_ex(gram, upper=True)
-    floor = DOWNDATE_MARGIN * m * 2.220446049250313e-16 * scale
+    floor = margin * m * 2.220446049250313e-16 * scale
     pivots = factor.diagonal()
     ok = (info == 0) & torch.isfinite(factor.sum()) & (pivots * pivots).min().ge(floor)
     return gram, factor, ok

@@ -21,8 +21,12 @@ def test_an_old_results_csv_reads_into_typed_rows_and_writes_back_identically(tm
     path.write_text(OLD_RESULTS)
     rows = [ResultRow.from_csv_dict(r) for r in check_rows(path)]
     assert [(r.setting, r.step, r.accuracy, r.window_ms) for r in rows] == [("batch", 0, 0.9166666666666666, 200.0), ("incremental", 2, 1.0, 200.0)]
-    assert rows_to_csv(rows) == OLD_RESULTS
-    assert tuple(OLD_RESULTS.split("\n")[0].split(",")) == COLUMNS
+    # written back: the same text, with the columns added since (at the end) holding their defaults
+    added = COLUMNS[len(OLD_RESULTS.split("\n")[0].split(",")):]
+    assert added == ("memory_days",)
+    old_lines = OLD_RESULTS.splitlines()
+    assert rows_to_csv(rows).splitlines() == [old_lines[0] + "," + ",".join(added)] + [line + ",0" for line in old_lines[1:]]
+    assert tuple(OLD_RESULTS.split("\n")[0].split(",")) == COLUMNS[: len(COLUMNS) - len(added)]
 
 
 def test_rows_are_made_from_the_stream_facts_and_stored_under_their_unit(tmp_path):
