@@ -24,6 +24,7 @@ from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import figures
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
+from deltacl.report.recency import write_recency
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
 from deltacl.tensorfile import load_tensors
@@ -89,6 +90,7 @@ def write_report(
         log.add("tensorboard images", time.perf_counter() - clock, len(written))
     clock = time.perf_counter()
     tables = write_tables(results, out)
+    tables += write_recency(results.columns, out)  # only when the forgetting factor or memory_days varies
     log.add("tables", time.perf_counter() - clock, len(tables))
     return written + tables
 
