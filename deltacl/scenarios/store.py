@@ -98,8 +98,9 @@ class ResultRow:
 
     @classmethod
     def from_csv_dict(cls, row: dict[str, str]) -> "ResultRow":
-        """A text row (as :func:`check_rows` returns it) parsed into its types."""
-        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls)})
+        """A text row (as :func:`check_rows` returns it) parsed into its types; a column added
+        since the row was written (:data:`DEFAULTS`) takes its default."""
+        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls) if f.name in row or f.default is MISSING})
 
 
 _PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
