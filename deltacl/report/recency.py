@@ -130,7 +130,7 @@ def recency_figure(axes: dict, title: str = ""):
 
     learners = sorted({learner for lines in axes.values() for learner, _ in lines})
     panels = [(axis, metric) for axis in axes for metric in METRICS]
-    fig = Figure(figsize=(3.0 * len(panels), 2.6 * len(learners) + 0.5), layout="constrained")
+    fig = Figure(figsize=(2.4 * len(panels), 2.2 * len(learners) + 0.4), layout="constrained")
     grid = fig.subplots(len(learners), len(panels), squeeze=False)
     for row, learner in enumerate(learners):
         for col, (axis, metric) in enumerate(panels):
@@ -176,7 +176,7 @@ def write_recency(columns: dict[str, list], out: Path, title: str = "") -> list[
     rows = summary_rows(axes)
     png = out / "recency.png"
     buffer = io.BytesIO()
-    recency_figure(axes, title).savefig(buffer, format="png", dpi=100)
+    recency_figure(axes, title).savefig(buffer, format="png", dpi=100, pil_kwargs={"optimize": True})
     png.write_bytes(buffer.getvalue())
     table = out / "recency.csv"
     with open(table, "w", newline="") as f:
