@@ -92,11 +92,14 @@ def axes_of(cells: dict[Cell, list]) -> dict[str, dict[tuple[str, str], dict[flo
 
 
 def _slice(cells, keep, value) -> dict[tuple[str, str], dict[float, list]]:
+    """The cells ``keep`` selects, by ``(learner, setting)`` and axis value; a learner with one
+    value only on this axis (not swept along it, e.g. LDA has no forgetting factor) is left out."""
     out: dict[tuple[str, str], dict[float, list]] = defaultdict(dict)
     for (learner, setting, beta, days), streams in cells.items():
         if keep(beta, days):
             out[(learner, setting)][value(beta, days)] = streams
-    return dict(out)
+    swept = {l for l in {l for l, _ in out} if len({v for (k, _), by in out.items() if k == l for v in by}) > 1}
+    return {key: by_value for key, by_value in out.items() if key[0] in swept}
 
 
 def summary_rows(axes: dict) -> list[dict]:
@@ -132,10 +135,14 @@ def recency_figure(axes: dict, title: str = ""):
     panels = [(axis, metric) for axis in axes for metric in METRICS]
     fig = Figure(figsize=(2.4 * len(panels), 2.2 * len(learners) + 0.4), layout="constrained")
     grid = fig.subplots(len(learners), len(panels), squeeze=False)
+    legend = False
     for row, learner in enumerate(learners):
         for col, (axis, metric) in enumerate(panels):
             ax = grid[row, col]
             lines = {s: v for (l, s), v in axes[axis].items() if l == learner}
+            if not lines:  # this learner was not swept along this axis
+                ax.set_visible(False)
+                continue
             values = sorted({v for by_value in lines.values() for v in by_value}, key=_memory_key if axis == "memory_days" else float)
             where = {v: i for i, v in enumerate(values)} if axis == "memory_days" else {v: float(v) for v in values}
             for setting in ("batch", "joint", "incremental"):
@@ -159,8 +166,9 @@ def recency_figure(axes: dict, title: str = ""):
             ax.set_xlabel("forgetting factor" if axis == "forgetting" else "memory days")
             ax.set_title(f"{learner}: {METRICS[metric]}", fontsize=9)
             ax.grid(alpha=0.3)
-            if row == 0 and col == 0:
+            if not legend:
                 ax.legend(fontsize=7)
+                legend = True
     if title:
         fig.suptitle(title, fontsize=10)
     return fig

@@ -56,3 +56,11 @@ def test_the_sweep_merges_and_both_axes_are_drawn(sweep, tmp_path):
 
 def test_nothing_is_drawn_without_a_varying_axis(sweep, tmp_path):
     assert write_recency(load_results([sweep / "all"]).columns, tmp_path) == []
+
+
+def test_a_learner_not_swept_along_an_axis_is_left_out():
+    cells = {("rlsc", "incremental", 1.0, 0): [{}], ("rlsc", "incremental", 0.5, 0): [{}], ("lda", "incremental", 1.0, 0): [{}],
+             ("lda", "incremental", 1.0, 2): [{}]}
+    axes = axes_of(cells)
+    assert set(axes["forgetting"]) == {("rlsc", "incremental")}
+    assert set(axes["memory_days"]) == {("lda", "incremental")}
