@@ -64,6 +64,10 @@ RUN_ONLY_SUBKEYS = (("selection", "threads"),)
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).
 FOLDER_FORMAT = 2
+#: Result settings added after a fingerprint format was fixed, with the value that reproduces
+#: the results written before them (a fingerprint without the key means this value, so an old
+#: folder resumes with nothing recomputed): dotted key -> neutral value.
+ADDED_SETTINGS: dict[str, Any] = {"scenario.memory_days": None}
 FINGERPRINT = "fingerprint.json"
 LOCK = ".lock"
 _TEMP = re.compile(r"^\..+\.(\d+)\.tmp$")
@@ -247,8 +251,17 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def differences(old: dict, new: dict) -> list[str]:
-    """``["learner.lam: 1.0 -> 1000.0", ...]`` for every dotted key whose value differs."""
+    """``["learner.lam: 1.0 -> 1000.0", ...]`` for every dotted key whose value differs
+    (a key of :data:`ADDED_SETTINGS` that one side lacks counts as its neutral value).
+
+    >>> differences({"scenario": {"orders": "all"}}, {"scenario": {"orders": "all", "memory_days": None}})
+    []
+    """
     a, b = flatten(old), flatten(new)
+    for flat in (a, b):
+        if any(k.split(".")[0] == "scenario" for k in flat):  # only where there is a scenario at all
+            for key, neutral in ADDED_SETTINGS.items():
+                flat.setdefault(key, neutral)
     absent = "<absent>"
     return [f"{k}: {a.get(k, absent)!r} -> {b.get(k, absent)!r}" for k in sorted(set(a) | set(b)) if a.get(k, absent) != b.get(k, absent)]
 

@@ -147,3 +147,18 @@ def test_window_bookkeeping():
     window = MemoryWindow(1)
     assert window.kept((0,)) == (0,) and window.removed((0,)) is None and window.removed((0, 4)) == 0
     assert MemoryWindow(None).column("incremental") == 0 and MemoryWindow(3).column("joint") == 3 and MemoryWindow(3).column("batch") == 0
+
+
+def test_an_old_run_folder_without_the_key_resumes_and_a_window_is_refused_there(tmp_path, compose):
+    from omegaconf import OmegaConf
+
+    from deltacl.scenarios.run_folder import RunFolderError, check_fingerprint
+
+    config = OmegaConf.to_container(compose(["+scenario=days"]), resolve=True)
+    old = {**config, "scenario": {k: v for k, v in config["scenario"].items() if k != "memory_days"}}  # before the key existed
+    check_fingerprint(tmp_path, old)
+    (tmp_path / "results.csv").write_text("")  # the folder holds results now
+    check_fingerprint(tmp_path, config)  # memory_days: null is what the old results were: accepted
+    window = {**config, "scenario": {**config["scenario"], "memory_days": 2}}
+    with pytest.raises(RunFolderError, match="scenario.memory_days: None -> 2"):
+        check_fingerprint(tmp_path, window)
