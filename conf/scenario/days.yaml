@@ -4,6 +4,7 @@ calibration_repetitions: 2        # per class: the first k repetitions train (da
 settings: [batch, incremental, joint]  # side by side on identical test repetitions (joint = retrain on all seen: upper bound); also renormalize, self_training (label-free)
 orders: chronological             # chronological | reverse | all | [[0,1,2,...], ...]
 evaluate: matrix                  # matrix: every day after every experience | summary: only what per-day, ACC, BWT, FWT need
+memory_days: null                 # null: keep every day (the paper) | N >= 1: the model keeps only the last N days (incremental: update, then an exact downdate of day t-N; joint: refit on the kept days)
 self_training:                    # the self_training setting (label-free: the day's calibration windows labelled by the model)
   threshold: 0.1                  # margin (best minus second-best confidence, 1.0 = one class apart) a window needs; >= 0
   class_cap: 1.0                  # each class keeps at most ceil(class_cap * n / c) of a day's n windows (1.0 = a balanced share)

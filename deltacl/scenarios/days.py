@@ -41,6 +41,7 @@ from deltacl.metrics import AccuracyMatrix, balanced_accuracy
 from deltacl.scenarios.adaptation import PseudoLabels, SelfTraining, self_train_day
 from deltacl.scenarios.budget import CalibrationBudget
 from deltacl.scenarios.experiences import Experience
+from deltacl.scenarios.memory import MemoryWindow
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
 SETTINGS = ("batch", "renormalize", "self_training", "incremental", "joint")
@@ -119,6 +120,8 @@ class DaysScenario:
             (``R[j, j]``, ``R[j-1, j]`` and the last row) — far fewer rows for ``orders=all``.
         self_training: ``{threshold, class_cap}`` of the ``self_training`` setting
             (:class:`~deltacl.scenarios.adaptation.SelfTraining`).
+        memory_days: ``None`` keeps every day (the paper); ``N >= 1``: the model keeps only the
+            last ``N`` days (:mod:`deltacl.scenarios.memory`).
     """
 
     def __init__(
@@ -128,11 +131,14 @@ class DaysScenario:
         orders: str | Sequence[Sequence[int]] = "chronological",
         evaluate: str = "matrix",
         self_training: object = None,
+        memory_days: int | None = None,
     ) -> None:
+        self.memory = MemoryWindow(memory_days)
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
         self.evaluate = evaluate
         self.budget = CalibrationBudget.parse(calibration_repetitions)
+        self.memory.check_budget(self.budget.later)
         bad = [s for s in settings if s not in SETTINGS]
         if bad or not settings:
             raise ConfigError("scenario.settings", f"a non-empty list drawn from {list(SETTINGS)}", list(settings))
@@ -207,16 +213,16 @@ class DaysScenario:
             if step == 0:
                 learner.fit(exp.calibration.x, exp.calibration.y)
                 timings["fit_s"] += time.perf_counter() - start
-            elif setting == "incremental" and exp.calibration.y.numel():  # no recording (budget 0): nothing to update with
-                learner.update(exp.calibration.x, exp.calibration.y)
+            elif setting == "incremental":
+                self.memory.incremental_step(learner, prefix, experiences)
                 timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":
-                learner.fit(torch.cat([experiences[d].calibration.x for d in prefix]), torch.cat([experiences[d].calibration.y for d in prefix]))
+                self.memory.refit(learner, prefix, experiences)
                 timings["fit_s"] += time.perf_counter() - start
             elif setting == "self_training":
                 pseudo[prefix] = self_train_day(learner, exp.calibration, self.self_training)
                 timings["update_s"] += time.perf_counter() - start
-            rule = {"batch": "none", "renormalize": "none", "self_training": learner.update_rule, "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+            rule = self.memory.update_rule(setting, learner)
             kids = children[prefix]
             wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
             if setting in ("batch", "renormalize") and step > 0:  # the day-1 model (each day's own normalization does not depend on the prefix): reuse its scores
@@ -261,6 +267,7 @@ class DaysScenario:
                         order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
                         day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
                         pseudo_labelled=added.count, pseudo_label_accuracy=added.accuracy,
+                        memory_days=self.memory.column(setting),
                     ))
         return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 

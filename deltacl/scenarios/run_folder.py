@@ -64,6 +64,12 @@ RUN_ONLY_SUBKEYS = (("selection", "threads"),)
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).
 FOLDER_FORMAT = 2
+#: Result settings added after a fingerprint format was fixed, with the value that reproduces
+#: the results written before them (a fingerprint without the key means this value, so an old
+#: folder resumes with nothing recomputed): dotted key -> neutral value.
+ADDED_KEYS: dict[str, Any] = {
+    "scenario.self_training.threshold": 0.1, "scenario.self_training.class_cap": 1.0, "scenario.memory_days": None,
+}
 FINGERPRINT = "fingerprint.json"
 LOCK = ".lock"
 _TEMP = re.compile(r"^\..+\.(\d+)\.tmp$")
@@ -246,21 +252,18 @@ def flatten(tree: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-#: result settings added after folders were written, with the value that gives the results of
-#: the code before them: a stored fingerprint without such a key holds this value (so an old
-#: folder resumes under the new default, and is refused under any other value)
-ADDED_KEYS = {"scenario.self_training.threshold": 0.1, "scenario.self_training.class_cap": 1.0}
-
-
 def differences(old: dict, new: dict) -> list[str]:
-    """``["learner.lam: 1.0 -> 1000.0", ...]`` for every dotted key whose value differs (a key
-    of :data:`ADDED_KEYS` that ``old`` lacks counts as its value there).
+    """``["learner.lam: 1.0 -> 1000.0", ...]`` for every dotted key whose value differs
+    (a key of :data:`ADDED_KEYS` that one side lacks counts as its neutral value).
 
-    >>> differences({"scenario": {"orders": "all"}}, {"scenario": {"orders": "all", "self_training": {"threshold": 0.1, "class_cap": 1.0}}})
+    >>> differences({"scenario": {"orders": "all"}}, {"scenario": {"orders": "all", "memory_days": None}})
     []
     """
     a, b = flatten(old), flatten(new)
-    a.update({k: v for k, v in ADDED_KEYS.items() if k not in a and k in b})
+    for flat in (a, b):
+        if any(k.split(".")[0] == "scenario" for k in flat):  # only where there is a scenario at all
+            for key, neutral in ADDED_KEYS.items():
+                flat.setdefault(key, neutral)
     absent = "<absent>"
     return [f"{k}: {a.get(k, absent)!r} -> {b.get(k, absent)!r}" for k in sorted(set(a) | set(b)) if a.get(k, absent) != b.get(k, absent)]
 

@@ -102,6 +102,10 @@ class ResultRow:
     #: fraction of those windows whose pseudo-label equals the true label (analysis only: the
     #: learner never sees the labels); NaN when none were added
     pseudo_label_accuracy: float = math.nan
+    #: ``scenario.memory_days``: the days the model keeps (:mod:`deltacl.scenarios.memory`);
+    #: 0 = every day (the paper, and always for ``batch``). Files written before it lack it: 0.
+    #: (The label-free settings keep every day: 0.)
+    memory_days: int = 0
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -237,7 +241,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled", "memory_days")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 

@@ -28,6 +28,7 @@ def test_an_old_results_csv_reads_into_typed_rows_and_writes_back_identically(tm
     old_header = tuple(OLD_RESULTS.split("\n")[0].split(","))  # COLUMNS less the columns appended since, each with a default
     assert old_header == COLUMNS[: len(old_header)] and all(name in DEFAULTS for name in COLUMNS[len(old_header):])
     assert all(r.pseudo_labelled == 0 and math.isnan(r.pseudo_label_accuracy) for r in rows)  # the neutral values
+    assert all(r.memory_days == 0 for r in rows)
 
 
 def test_rows_are_made_from_the_stream_facts_and_stored_under_their_unit(tmp_path):
