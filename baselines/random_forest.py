@@ -140,6 +140,10 @@ class RandomForest(Learner):
     name = "random_forest"
     update_rule = "cumulative_retrain"
     test_params = {"n_trees": 10, "seed": 0}
+    #: ``prequential`` refused: ``learn_one`` re-trains the whole forest once per window,
+    #: 157 ms per window at 300-365 windows seen (100 trees, one thread), growing with every
+    #: window (RLSC: 0.2 ms, the MLP's fine-tune: 15 ms)
+    learns_per_window = False
 
     def __init__(
         self,

@@ -56,6 +56,9 @@ class Learner(ABC):
     name: ClassVar[str] = "learner"
     #: how ``update`` adapts: "exact", "fine_tune", "cumulative_retrain", ...
     update_rule: ClassVar[str] = "none"
+    #: whether :meth:`learn_one` once per window is affordable (the ``prequential`` setting of the
+    #: days scenario refuses a class that says no, e.g. a retrain on everything seen per window)
+    learns_per_window: ClassVar[bool] = True
 
     def __init__(self) -> None:
         self.classes: torch.Tensor | None = None  # (c,) sorted int64 labels
@@ -81,6 +84,11 @@ class Learner(ABC):
     @abstractmethod
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> "Learner":
         """Restore from :meth:`state_dict`."""
+
+    def learn_one(self, x: torch.Tensor, y: int) -> "Learner":
+        """Learn one window ``x: (d,)`` of label ``y`` by :attr:`update_rule`: ``update`` on a
+        block of one (the RLSC family overrides it with its exact rank-one path)."""
+        return self.update(x[None], torch.tensor([int(y)]))
 
     # -- what the class says about itself (module docstring) ------------------------------
     #: constructor arguments that make ``fit`` on ~100 windows take milliseconds

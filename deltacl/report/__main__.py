@@ -23,6 +23,7 @@ import torch
 from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import figures
+from deltacl.report.prequential import write_prequential
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.results import load_results
 from deltacl.report.stats import comparisons
@@ -89,6 +90,7 @@ def write_report(
         log.add("tensorboard images", time.perf_counter() - clock, len(written))
     clock = time.perf_counter()
     tables = write_tables(results, out)
+    tables += write_prequential(results, out)  # the prequential setting's curves and table, when the rows hold it
     log.add("tables", time.perf_counter() - clock, len(tables))
     return written + tables
 

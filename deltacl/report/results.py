@@ -18,13 +18,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deltacl.errors import DataFormatError
+from deltacl.scenarios.store import LATER_COLUMNS  # columns a results.csv written before them lacks, and what that means
 
-#: What makes a row unique across runs.
-ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition")
+#: What makes a row unique across runs (``label_fraction`` / ``label_delay``: the
+#: ``prequential`` setting's, so a sweep over them merges).
+ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition", "label_fraction", "label_delay")
+
 
 
 #: numeric columns, converted once per file
-INT_COLUMNS = ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")
+INT_COLUMNS = ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes", "label_delay")
 
 
 @dataclass
@@ -55,7 +58,7 @@ class StoredResults:
 
     def settings(self) -> list[str]:
         present = set(self.columns.get("setting", []))
-        return [s for s in ("batch", "incremental", "joint") if s in present]
+        return [s for s in ("batch", "incremental", "joint") if s in present]  # prequential: deltacl.report.prequential
 
     def per_day_rows(self) -> list[dict]:
         """Rows of ``R[j, j]``: each day tested right after its own experience."""
@@ -85,6 +88,9 @@ def read_columns(path: Path) -> dict[str, list]:
         reader = csv.reader(f)
         header = next(reader, [])
         body = list(reader)
+    for name, value in LATER_COLUMNS.items():
+        if name not in header:
+            header, body = [*header, name], [[*row, value] for row in body]
     missing = [k for k in (*ROW_KEY, *INT_COLUMNS, "accuracy") if k not in header]
     if missing:
         raise DataFormatError(path, "header", f"the results.csv columns {list(ROW_KEY)} and accuracy", f"no {missing}")
@@ -92,7 +98,7 @@ def read_columns(path: Path) -> dict[str, list]:
     if bad is not None:
         raise DataFormatError(path, f"line {bad}", f"{len(header)} fields as in the header", len(body[bad - 2]))
     columns = {name: list(values) for name, values in zip(header, zip(*body))} if body else {name: [] for name in header}
-    for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float)]:
+    for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float), ("label_fraction", float)]:
         try:
             columns[name] = list(map(convert, columns[name]))
         except ValueError as exc:

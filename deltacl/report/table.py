@@ -19,7 +19,7 @@ from __future__ import annotations
 
 def per_day_table(summary: dict) -> str:
     settings = summary["settings"]
-    names = [s for s in ("batch", "incremental", "joint") if s in settings]
+    names = [s for s in ("batch", "incremental", "joint", "prequential") if s in settings]
     lines = [
         f"Balanced accuracy per day (mean over test repetitions and streams) - learner {summary['learner']}, "
         f"normalization: {summary['norm_source']}"

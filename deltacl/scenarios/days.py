@@ -6,7 +6,10 @@ For one subject and one order of its days, each *setting* is a stream:
 * ``incremental``: fit on the first day's calibration split; on each following day first
   ``update`` on that day's calibration split, then test;
 * ``joint``: the upper bound: on each day re-``fit`` from scratch on the calibration splits
-  of every day seen so far (what unlimited memory and compute would give).
+  of every day seen so far (what unlimited memory and compute would give);
+* ``prequential``: as ``incremental``, then each day's test windows are streamed
+  test-then-train (:mod:`deltacl.scenarios.prequential`: predict, then learn the labelled
+  ones with ``learn_one``); its rows hold the streamed predictions' accuracy.
 
 After every experience the model is tested on the test split of every day of the order,
 which fills the accuracy matrix (:class:`~deltacl.metrics.AccuracyMatrix`); the result
@@ -35,9 +38,12 @@ from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner
 from deltacl.metrics import AccuracyMatrix, balanced_accuracy
 from deltacl.scenarios.experiences import Experience
+from deltacl.scenarios.prequential import Prequential, StreamedDay, check_learner, stream_day
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
-SETTINGS = ("batch", "incremental", "joint")
+SETTINGS = ("batch", "incremental", "joint", "prequential")
+#: what runs when no settings are given (``prequential`` is asked for by name)
+DEFAULT_SETTINGS = SETTINGS[:3]
 
 
 def order_name(order: Sequence[int]) -> str:
@@ -53,6 +59,8 @@ class StreamResult:
     matrix: AccuracyMatrix
     learner: Learner
     timings: dict[str, float] = field(default_factory=dict)
+    #: ``prequential``: every streamed day of the orders run together (in the first result only)
+    streamed: list[StreamedDay] = field(default_factory=list)
 
 
 def explicit_orders(orders: object) -> list[tuple[int, ...]]:
@@ -100,21 +108,25 @@ class DaysScenario:
 
     Args:
         calibration_repetitions: repetitions per class in the calibration split (2 in the paper).
-        settings: which of ``("batch", "incremental", "joint")`` to run, side by side.
+        settings: which of :data:`SETTINGS` to run, side by side (default: batch, incremental, joint).
         orders: ``"chronological"``, ``"reverse"``, ``"all"`` (every permutation), or an
             explicit list of day orders such as ``[[0, 1, 2], [2, 0, 1]]``.
         evaluate: ``"matrix"`` tests every day after every experience (the full accuracy
             matrix); ``"summary"`` tests only what per-day accuracy, ACC, BWT and FWT need
             (``R[j, j]``, ``R[j-1, j]`` and the last row) — far fewer rows for ``orders=all``.
+        prequential: ``{delay, fraction, smoothing}`` of the ``prequential`` setting
+            (:class:`~deltacl.scenarios.prequential.Prequential`, checked there).
     """
 
     def __init__(
         self,
         calibration_repetitions: int = 2,
-        settings: Sequence[str] = SETTINGS,
+        settings: Sequence[str] = DEFAULT_SETTINGS,
         orders: str | Sequence[Sequence[int]] = "chronological",
         evaluate: str = "matrix",
+        prequential: dict | None = None,
     ) -> None:
+        self.prequential = Prequential.from_config(prequential)
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
         self.evaluate = evaluate
@@ -175,6 +187,7 @@ class DaysScenario:
             children.setdefault(tuple(order), [])
         all_days = sorted(experiences)
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
+        streamed: list[StreamedDay] = []
         evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
         final: dict[tuple[int, ...], Learner] = {}
         rule = ""
@@ -187,16 +200,20 @@ class DaysScenario:
             if step == 0:
                 learner.fit(exp.calibration.x, exp.calibration.y)
                 timings["fit_s"] += time.perf_counter() - start
-            elif setting == "incremental":
+            elif setting in ("incremental", "prequential"):
                 learner.update(exp.calibration.x, exp.calibration.y)
                 timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":
                 learner.fit(torch.cat([experiences[d].calibration.x for d in prefix]), torch.cat([experiences[d].calibration.y for d in prefix]))
                 timings["fit_s"] += time.perf_counter() - start
-            rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+            rule = {"batch": "none", "incremental": learner.update_rule, "joint": "joint_retrain", "prequential": learner.update_rule}[setting]
             kids = children[prefix]
             wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
-            if setting == "batch" and step > 0:  # the day-1 model: reuse its scores
+            if setting == "prequential":  # the day streamed, then only days not learned yet (no leak)
+                per_rep, day = stream_day(self.prequential, learner, prefix, exp, facts, timings)
+                streamed.append(day)
+                evaluations[prefix] = {prefix[-1]: per_rep, **{d: self._test(learner, experiences[d], n_classes, timings) for d in wanted if d not in prefix}}
+            elif setting == "batch" and step > 0:  # the day-1 model: reuse its scores
                 root = evaluations[prefix[:1]]
                 missing = [d for d in wanted if d not in root]
                 root.update({d: self._test(learner, experiences[d], n_classes, timings) for d in missing})
@@ -210,11 +227,15 @@ class DaysScenario:
 
         roots = children[()]
         for index, day in enumerate(roots):
-            visit((day,), make_learner())
+            learner = make_learner()
+            if setting == "prequential":
+                check_learner(type(learner), [setting])
+            visit((day,), learner)
         results = []
         for order in orders:
             order = tuple(order)
             results.append(self._collect(order, evaluations, final[order], rule, setting, facts, timings if not results else {}))
+        results[0].streamed.extend(streamed)
         return results
 
     def _collect(self, order, evaluations, learner, rule, setting, facts: StreamFacts, timings) -> StreamResult:
@@ -224,10 +245,13 @@ class DaysScenario:
         name = order_name(order)
         hyperparameters = json.dumps(learner.hyperparameters(), sort_keys=True)
         position_of = {day: i for i, day in enumerate(order)}
+        extra = self.prequential.row_columns() if setting == "prequential" else {}  # other settings: the columns' neutral defaults
         for step in range(n):
             node = evaluations[order[: step + 1]]
             if self.evaluate == "summary" and step < n - 1:  # this order's cells only (the node may hold more)
                 node = {d: node[d] for d in order[step : step + 2]}
+            elif self.evaluate == "matrix" and setting == "prequential":  # the days of this order not learned yet
+                node = {d: node[d] for d in order[step:]}
             for day in sorted(node, key=position_of.__getitem__):
                 per_rep = node[day]
                 position = position_of[day]
@@ -235,7 +259,7 @@ class DaysScenario:
                 for rep, acc, count in per_rep:
                     rows.append(facts.row(
                         order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
-                        day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
+                        day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters, **extra,
                     ))
         return StreamResult(rows, AccuracyMatrix.from_array(values, chance=1.0 / facts.n_classes), learner, dict(timings))
 

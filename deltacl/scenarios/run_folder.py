@@ -60,6 +60,10 @@ from deltacl.errors import DeltaclError
 #: done without them.
 RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra", "threads", "cache")
 RUN_ONLY_SUBKEYS = (("selection", "threads"),)
+#: config keys added after run folders were written, that cannot have changed the results of a
+#: folder whose fingerprint lacks them (``scenario.prequential``: only the prequential setting,
+#: new with the key, reads it): compared only where the stored fingerprint has them
+ADDED_KEYS = ("scenario.prequential",)
 #: Version of the run folder's layout (part file names, fingerprint contents). A folder of
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).
@@ -288,7 +292,10 @@ def check_fingerprint(run_dir: str | os.PathLike, config: dict) -> None:
         raise RunFolderError(f"{path}: unreadable fingerprint ({exc}); {fresh}") from None
     if stored_format != FOLDER_FORMAT:
         raise RunFolderError(f"{run_dir} was written in run folder format {stored_format}, this deltacl writes format {FOLDER_FORMAT}: {fresh}")
-    diff = differences(result_settings(stored_config), current["config"])  # a key made run-only later is ignored in old folders too
+    older = flatten(result_settings(stored_config))
+    added = [k for k in ADDED_KEYS if not any(o == k or o.startswith(k + ".") for o in older)]
+    new_config = {k: v for k, v in flatten(current["config"]).items() if not any(k == a or k.startswith(a + ".") for a in added)}
+    diff = differences(older, new_config)  # a key made run-only later is ignored in old folders too
     if diff:
         raise RunFolderError(f"{run_dir} holds results of other settings: {'; '.join(diff)}; {fresh}")
 

@@ -1,7 +1,8 @@
 """Run a study: dataset -> signal chain -> experiences -> learner streams -> results.
 
 Writes into the run folder: ``parts/`` and ``results.csv`` (tidy rows, see
-:mod:`deltacl.scenarios.store`), ``summary.json``, ``checkpoints/`` (final model of each
+:mod:`deltacl.scenarios.store`), ``prequential/`` (per-window curves of that setting,
+:mod:`deltacl.scenarios.prequential`), ``summary.json``, ``checkpoints/`` (final model of each
 stream, plain tensors), and TensorBoard events. Units already in ``parts/`` are skipped, so
 re-running the same command in the same folder resumes an interrupted run.
 
@@ -34,6 +35,7 @@ from deltacl.metrics.summary import summarize
 from deltacl.scenarios import checkpoint
 from deltacl.scenarios.days import DaysScenario, order_name
 from deltacl.scenarios.experiences import DaySplits, Experience, experiences_for_order
+from deltacl.scenarios.prequential import curve_path, curves_csv
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_torch_save, atomic_write_text, ensure_folder, remove_stale_temps
 from deltacl.scenarios.store import ResultRow, ResultStore, StreamFacts, UnitKey, order_groups
 from deltacl.signal.chain import SignalChain
@@ -105,7 +107,7 @@ def run_study(
 
 def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: StudyConfig, logger) -> dict:
     store = ResultStore(run_dir)
-    for folder in ("checkpoints", "kpca", "selection", "timings"):
+    for folder in ("checkpoints", "kpca", "selection", "timings", "prequential"):
         remove_stale_temps(run_dir / folder)
     ckpt_dir = run_dir / "checkpoints"
     subjects = dataset.subjects()
@@ -147,6 +149,8 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
             first, order = results[0], group.orders[0]
             unit = UnitKey(subject, group.name, setting, config.learner_name)
             atomic_write_text(timings_path(run_dir, unit), json.dumps({"setting": setting, **first.timings}, sort_keys=True))
+            if setting == "prequential":  # the per-window curves, before the part (which marks the unit done)
+                atomic_write_text(curve_path(run_dir, unit.filename()), curves_csv(scenario.prequential, first.streamed, subject, config.learner_name))
             if config.checkpoints:  # one per group: the first order's final model
                 last = experiences[order[-1]]
                 checkpoint.save_checkpoint(

@@ -41,7 +41,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, fields, make_dataclass
+from dataclasses import MISSING, dataclass, fields, make_dataclass
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -88,6 +88,10 @@ class ResultRow:
     hop_ms: float
     seed: int
     hyperparameters: str
+    #: ``prequential``: windows between a prediction and its label, and the share of test
+    #: windows labelled (``scenario.prequential``); every other setting learns no test window: 0, 0.0
+    label_delay: int = 0
+    label_fraction: float = 0.0
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -95,14 +99,17 @@ class ResultRow:
 
     @classmethod
     def from_csv_dict(cls, row: dict[str, str]) -> "ResultRow":
-        """A text row (as :func:`check_rows` returns it) parsed into its types."""
-        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls)})
+        """A text row (as :func:`check_rows` returns it) parsed into its types (a column added
+        after the row was written takes its default)."""
+        return cls(**{f.name: _PARSE[f.type](row[f.name]) for f in fields(cls) if f.name in row})
 
 
 _PARSE = {"str": str, "int": int, "float": float}  # field annotations are strings here (``from __future__``)
 
 #: Columns of results.csv, in order.
 COLUMNS = tuple(f.name for f in fields(ResultRow))
+#: Columns appended later, with the value a file written before them means (its header stops before them).
+LATER_COLUMNS = {f.name: str(f.default) for f in fields(ResultRow) if f.default is not MISSING}
 
 
 #: The columns every row of one subject's streams shares (the run's facts, not a result).
@@ -203,7 +210,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "label_delay")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -225,16 +232,19 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
     try:
         reader = csv.DictReader(io.StringIO(text, newline=""))
         header = tuple(reader.fieldnames or ())
-        if header != COLUMNS:
+        older = header == COLUMNS[: len(header)] and set(COLUMNS[len(header) :]) <= set(LATER_COLUMNS)  # written before later columns
+        if header != COLUMNS and not older:
             raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
         rows = list(reader)
+        later = {name: LATER_COLUMNS[name] for name in COLUMNS[len(header) :]}
     except csv.Error as exc:
         raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
     if unit is not None and not rows:
         raise DataFormatError(path, "rows", "at least one result row", "none")
     for line, row in enumerate(rows, start=2):
         if None in row or any(v is None for v in row.values()):
-            raise DataFormatError(path, f"line {line}", f"{len(COLUMNS)} values", f"{len(row) - (None in row) + len(row.get(None) or [])} values")
+            raise DataFormatError(path, f"line {line}", f"{len(header)} values", f"{len(row) - (None in row) + len(row.get(None) or [])} values")
+        row.update(later)
         for name in TEXT_COLUMNS:
             if not row[name]:
                 raise DataFormatError(path, f"line {line}: {name}", "a value", "empty")
@@ -249,6 +259,9 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", repr(row["accuracy"])) from None
         if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
+        fraction = row["label_fraction"]
+        if not (_is_float(fraction) and 0.0 <= float(fraction) <= 1.0):
+            raise DataFormatError(path, f"line {line}: label_fraction", "a number in [0, 1]", repr(fraction))
         try:
             params = json.loads(row["hyperparameters"])
         except ValueError:
@@ -258,6 +271,13 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
         if unit is not None and unit not in _units_of(row):
             raise DataFormatError(path, f"line {line}", f"a row of the unit {unit}", f"{row['subject']}, {row['order']}, {row['setting']}, {row['learner']}")
     return rows
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def _units_of(row: dict[str, str]) -> tuple[str, str]:

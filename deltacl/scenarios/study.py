@@ -45,6 +45,7 @@ from deltacl.learners.base import Learner
 from deltacl.loggers.base import Logger
 from deltacl.scenarios.days import DaysScenario
 from deltacl.scenarios.experiences import NormSource
+from deltacl.scenarios.prequential import check_learner
 from deltacl.scenarios.run_folder import RunFolderLock, atomic_write_text, check_data_fingerprint, check_fingerprint, data_fingerprint
 from deltacl.scenarios.runner import StudyConfig, run_study
 from deltacl.signal.chain import SignalChain
@@ -194,6 +195,7 @@ def build_study(cfg: DictConfig) -> Study:
     if selection is not None and selection.threads is None:  # a number in selection.threads overrides the policy
         selection.threads = threads.count("selection")
     learner_cls = learner_class(cfg.learner)
+    check_learner(learner_cls, scenario.settings)  # prequential: learn_one affordable per window
     params = base_params(cfg.learner)
     learner = construct("learner", cfg.learner.get("_target_"), lambda: learner_cls(**params))  # its constructor checks the values
     if export.enabled and not issubclass(learner_cls, RLSC):

@@ -1,0 +1,178 @@
+"""The ``prequential`` setting's report: moving accuracy curves and a table against ``incremental``.
+
+Reads the per-window curves every run folder wrote (``prequential/<unit>.csv``, see
+:mod:`deltacl.scenarios.prequential`) and the merged result rows. Run folders of a sweep over
+``scenario.prequential.fraction`` / ``delay`` merge: each (learner, fraction, delay) is one line.
+
+* ``prequential.png``: one panel per learner (rows) and later day position (columns: the
+  second day of the orders onwards); each line is the moving mean (``scenario.prequential.smoothing``
+  windows, trailing) of the 0/1 correctness of the streamed windows, in stream order,
+  averaged over the streams (orders, subjects) at that position; the dashed line is the
+  ``incremental`` setting's balanced accuracy at that position (mean over its streams).
+* ``prequential.md`` / ``.csv``: mean prequential balanced accuracy per later day position
+  (the rows' ``R[j, j]``, mean over streams and test repetitions) for each learner, fraction and
+  delay, against ``incremental`` at the same positions.
+
+Example:
+    >>> moving_mean(np.array([1, 0, 1, 1]), 2).tolist()
+    [1.0, 0.5, 0.5, 1.0]
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+#: the figure's and the tables' file stem under the report folder
+NAME = "prequential"
+DPI = 100
+
+
+def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean of ``values (n,)`` over the last ``window`` entries (fewer at the start)."""
+    x = np.asarray(values, dtype=np.float64)
+    total = np.concatenate([[0.0], np.cumsum(x)])
+    stop = np.arange(1, x.size + 1)
+    start = np.maximum(0, stop - int(window))
+    return (total[stop] - total[start]) / (stop - start)
+
+
+def read_curves(runs: list[Path]) -> dict[tuple[str, float, int], dict[int, list[np.ndarray]]]:
+    """``(learner, fraction, delay) -> step -> [correct (n,) per streamed day]`` from every run's
+    ``prequential/*.csv`` (a prefix streamed by two runs of the same key counts once)."""
+    out: dict[tuple[str, float, int], dict[int, list[np.ndarray]]] = defaultdict(lambda: defaultdict(list))
+    seen: set[tuple] = set()
+    for run in runs:
+        for path in sorted((Path(run) / "prequential").glob("*.csv")):
+            streams: dict[tuple, list[int]] = defaultdict(list)
+            with open(path, encoding="utf-8", newline="") as f:
+                for row in csv.DictReader(f):
+                    key = (row["learner"], float(row["label_fraction"]), int(row["label_delay"]), row["subject"], row["prefix"], int(row["step"]))
+                    streams[key].append(int(row["correct"]))
+            for key, correct in streams.items():
+                if key not in seen:
+                    seen.add(key)
+                    out[key[:3]][key[5]].append(np.asarray(correct))
+    return out
+
+
+def smoothing_of(runs: list[Path], default: int = 50) -> int:
+    """``scenario.prequential.smoothing`` of the first run folder whose ``config.yaml`` has it."""
+    from omegaconf import OmegaConf
+
+    for run in runs:
+        path = Path(run) / "config.yaml"
+        if path.is_file():
+            value = OmegaConf.select(OmegaConf.load(path), "scenario.prequential.smoothing")
+            if isinstance(value, int) and value >= 1:
+                return value
+    return default
+
+
+def mean_curve(curves: list[np.ndarray], window: int) -> np.ndarray:
+    """The moving means of ``curves`` (different lengths allowed), averaged window by window."""
+    smoothed = [moving_mean(c, window) for c in curves]
+    grid = np.full((len(smoothed), max(s.size for s in smoothed)), np.nan)
+    for i, s in enumerate(smoothed):
+        grid[i, : s.size] = s
+    return np.nanmean(grid, axis=0)
+
+
+def per_position(rows: list[dict]) -> dict[tuple, dict[int, float]]:
+    """``(learner, setting, fraction, delay) -> day position -> mean accuracy`` over the per-day
+    rows of ``incremental`` and ``prequential`` at positions >= 1."""
+    cells: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if r["setting"] in ("incremental", "prequential") and r["day_position"] >= 1:
+            key = (r["learner"], r["setting"], float(r.get("label_fraction") or 0.0), int(r.get("label_delay") or 0))
+            cells[key][r["day_position"]].append(r["accuracy"])
+    return {k: {p: float(np.mean(v)) for p, v in sorted(d.items())} for k, d in cells.items()}
+
+
+def table_rows(rows: list[dict]) -> list[dict]:
+    """One row per (learner, fraction, delay) of ``prequential``: the mean accuracy per later
+    day position, their mean, and ``incremental``'s (and the difference) at the same positions."""
+    means = per_position(rows)
+    out = []
+    for (learner, setting, fraction, delay), by_pos in sorted(means.items()):
+        if setting != "prequential":
+            continue
+        incremental = next((v for (l, s, _, _), v in means.items() if l == learner and s == "incremental"), {})
+        shared = [p for p in by_pos if p in incremental]
+        row = {"learner": learner, "fraction": fraction, "delay": delay, **{f"day_position_{p}": by_pos[p] for p in by_pos}}
+        row["later_days"] = float(np.mean(list(by_pos.values())))
+        row["incremental"] = float(np.mean([incremental[p] for p in shared])) if shared else float("nan")
+        row["difference"] = float(np.mean([by_pos[p] - incremental[p] for p in shared])) if shared else float("nan")
+        out.append(row)
+    return out
+
+
+def prequential_figure(curves: dict, reference: dict, window: int):
+    """The figure (see the module docstring); ``reference``: ``learner -> position -> accuracy``."""
+    from matplotlib.figure import Figure
+
+    learners = sorted({k[0] for k in curves})
+    steps = sorted({s for by_step in curves.values() for s in by_step if s >= 1})
+    if not learners or not steps:
+        return None
+    fig = Figure(figsize=(3.0 * len(steps) + 1.0, 2.4 * len(learners) + 0.6))
+    axes = fig.subplots(len(learners), len(steps), squeeze=False, sharey=True)
+    fractions = sorted({k[1] for k in curves})
+    colors = {f: c for f, c in zip(fractions, ["tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"] * 4)}
+    styles = {d: s for d, s in zip(sorted({k[2] for k in curves}), ["-", "--", ":", "-."] * 4)}
+    for row, learner in enumerate(learners):
+        for col, step in enumerate(steps):
+            ax = axes[row, col]
+            for (l, fraction, delay), by_step in sorted(curves.items()):
+                if l == learner and by_step.get(step):
+                    ax.plot(mean_curve(by_step[step], window), color=colors[fraction], linestyle=styles[delay], linewidth=1.0, label=f"p={fraction:g}, d={delay}")
+            if step in reference.get(learner, {}):
+                ax.axhline(reference[learner][step], color="black", linestyle=(0, (4, 2)), linewidth=1.0, label="incremental")
+            ax.set_title(f"{learner}: day position {step + 1}", fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if row == len(learners) - 1:
+                ax.set_xlabel("test window of the day (stream order)", fontsize=7)
+        axes[row, 0].set_ylabel(f"accuracy, moving mean of {window}", fontsize=7)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    return fig
+
+
+def write_prequential(results, out: Path) -> list[Path]:
+    """Figure and tables when the rows hold the ``prequential`` setting; the files written."""
+    rows = [r for r in results.per_day_rows() if r["setting"] in ("incremental", "prequential")]
+    if not any(r["setting"] == "prequential" for r in rows):
+        return []
+    written = []
+    table = table_rows(rows)
+    if table:
+        positions = sorted({k for t in table for k in t if k.startswith("day_position_")}, key=lambda k: int(k.rsplit("_", 1)[1]))
+        fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference"]
+        path = out / f"{NAME}.csv"
+        with open(path, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields, restval="")
+            writer.writeheader()
+            writer.writerows(table)
+        written.append(path)
+        header = "| learner | fraction | delay | " + " | ".join(f"day {int(p.rsplit('_', 1)[1]) + 1}" for p in positions) + " | later days | incremental | prequential - incremental |"
+        lines = [
+            f"| {t['learner']} | {t['fraction']:g} | {t['delay']} | " + " | ".join(f"{t[p]:.3f}" if p in t else "" for p in positions)
+            + f" | {t['later_days']:.3f} | {t['incremental']:.3f} | {t['difference']:+.3f} |"
+            for t in table
+        ]
+        path = out / f"{NAME}.md"
+        path.write_text("\n".join([header, "|" + " --- |" * (header.count("|") - 1), *lines]) + "\n")
+        written.append(path)
+    curves = read_curves(results.runs)
+    reference = {l: by_pos for (l, s, _, _), by_pos in per_position(rows).items() if s == "incremental"}
+    fig = prequential_figure(curves, {l: {p: v for p, v in d.items()} for l, d in reference.items()}, smoothing_of(results.runs)) if curves else None
+    if fig is not None:
+        path = out / f"{NAME}.png"
+        fig.savefig(path, format="png", dpi=DPI)
+        written.append(path)
+    return written
