@@ -27,7 +27,7 @@ ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repeti
 
 
 #: numeric columns, converted once per file
-INT_COLUMNS = ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes", "label_delay")
+INT_COLUMNS = ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")
 
 
 @dataclass
@@ -98,7 +98,7 @@ def read_columns(path: Path) -> dict[str, list]:
     if bad is not None:
         raise DataFormatError(path, f"line {bad}", f"{len(header)} fields as in the header", len(body[bad - 2]))
     columns = {name: list(values) for name, values in zip(header, zip(*body))} if body else {name: [] for name in header}
-    for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float), ("label_fraction", float)]:
+    for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float)]:
         try:
             columns[name] = list(map(convert, columns[name]))
         except ValueError as exc:

@@ -88,17 +88,17 @@ class Prequential:
         try:
             values = dict(node)
         except (TypeError, ValueError):
-            raise ConfigError(KEY, "a mapping {delay, fraction, smoothing}", node) from None
+            raise ConfigError("scenario.prequential", "a mapping {delay, fraction, smoothing}", node) from None
         unknown = sorted(set(values) - {"delay", "fraction", "smoothing"})
         if unknown:
-            raise ConfigError(KEY, "only the keys delay, fraction, smoothing", unknown)
+            raise ConfigError("scenario.prequential", "only the keys delay, fraction, smoothing", unknown)
         delay, fraction, smoothing = values.get("delay", 0), values.get("fraction", 1.0), values.get("smoothing", 50)
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
-            raise ConfigError(f"{KEY}.delay", "an integer >= 0 (windows between a prediction and its label)", delay)
+            raise ConfigError("scenario.prequential.delay", "an integer >= 0 (windows between a prediction and its label)", delay)
         if isinstance(fraction, bool) or not isinstance(fraction, (int, float, np.floating, np.integer)) or not 0.0 <= float(fraction) <= 1.0:
-            raise ConfigError(f"{KEY}.fraction", "a number in [0, 1] (the share of test windows that get a label)", fraction)
+            raise ConfigError("scenario.prequential.fraction", "a number in [0, 1] (the share of test windows that get a label)", fraction)
         if isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer)) or smoothing < 1:
-            raise ConfigError(f"{KEY}.smoothing", "an integer >= 1 (windows of the report's moving mean)", smoothing)
+            raise ConfigError("scenario.prequential.smoothing", "an integer >= 1 (windows of the report's moving mean)", smoothing)
         return cls(int(delay), float(fraction), int(smoothing))
 
     def row_columns(self) -> dict[str, Any]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from deltacl.errors import DataFormatError
-from deltacl.scenarios.store import COLUMNS, ResultRow, ResultStore, StreamFacts, UnitKey, check_rows, order_groups, rows_to_csv, unit_names
+from deltacl.scenarios.store import COLUMNS, LATER_COLUMNS, ResultRow, ResultStore, StreamFacts, UnitKey, check_rows, order_groups, rows_to_csv, unit_names
 
 #: two rows in the format written before ResultRow existed (main at 642acf8: same header, same value text)
 OLD_RESULTS = (
@@ -21,8 +21,13 @@ def test_an_old_results_csv_reads_into_typed_rows_and_writes_back_identically(tm
     path.write_text(OLD_RESULTS)
     rows = [ResultRow.from_csv_dict(r) for r in check_rows(path)]
     assert [(r.setting, r.step, r.accuracy, r.window_ms) for r in rows] == [("batch", 0, 0.9166666666666666, 200.0), ("incremental", 2, 1.0, 200.0)]
-    assert rows_to_csv(rows) == OLD_RESULTS
-    assert tuple(OLD_RESULTS.split("\n")[0].split(",")) == COLUMNS
+    # written back with the columns added since, each holding the value the old file means (LATER_COLUMNS)
+    header = tuple(OLD_RESULTS.split("\n")[0].split(","))
+    added = COLUMNS[len(header) :]
+    assert header == COLUMNS[: len(header)] and set(added) <= set(LATER_COLUMNS)
+    assert rows_to_csv(rows) == "".join(
+        line + "".join("," + x for x in ([*added] if i == 0 else [LATER_COLUMNS[c] for c in added])) + "\n" for i, line in enumerate(OLD_RESULTS.splitlines())
+    )
 
 
 def test_rows_are_made_from_the_stream_facts_and_stored_under_their_unit(tmp_path):
