@@ -17,7 +17,8 @@ By :attr:`~deltacl.learners.base.Learner.update_rule`:
 
 * ``"exact"``: fit-then-update equals a fit on the union (scores to 1e-8), through a small
   block and a large one (RLSC's rank-one and re-factor paths), with a new class arriving in
-  the update, and sample by sample through ``learn_one`` where the class has it;
+  the update, and sample by sample through ``learn_one`` (the class's own, or the base
+  class's ``update`` on a block of one);
 * ``"append"`` (kNN's growing reference set) and ``"cumulative_retrain"``: update equals a
   fit on everything seen;
 * any other, native rule (``"fine_tune"``, ``"warm_start"``, ...): update changes the model
@@ -73,7 +74,7 @@ def checks_for(cls: type[Learner]) -> list[Check]:
         checks.append(check_update_equals_fit_on_the_union)
     elif cls.update_rule != "none":
         checks.append(check_native_update_changes_the_model_and_keeps_old_classes)
-    if cls.update_rule == "exact" and callable(getattr(cls, "learn_one", None)):
+    if cls.update_rule == "exact":  # every learner has learn_one (Learner's default: update on one window)
         checks.append(check_learn_one_equals_fit_on_the_union)
     return checks
 

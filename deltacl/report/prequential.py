@@ -29,6 +29,8 @@ import numpy as np
 #: the figure's and the tables' file stem under the report folder
 NAME = "prequential"
 DPI = 100
+#: points drawn per curve at most (the moving mean is smooth over ``smoothing`` windows)
+POINTS = 300
 
 
 def moving_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -118,7 +120,7 @@ def prequential_figure(curves: dict, reference: dict, window: int):
     steps = sorted({s for by_step in curves.values() for s in by_step if s >= 1})
     if not learners or not steps:
         return None
-    fig = Figure(figsize=(3.0 * len(steps) + 1.0, 2.4 * len(learners) + 0.6))
+    fig = Figure(figsize=(2.1 * len(steps) + 0.8, 1.8 * len(learners) + 0.7))
     axes = fig.subplots(len(learners), len(steps), squeeze=False, sharey=True)
     fractions = sorted({k[1] for k in curves})
     colors = {f: c for f, c in zip(fractions, ["tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"] * 4)}
@@ -128,7 +130,9 @@ def prequential_figure(curves: dict, reference: dict, window: int):
             ax = axes[row, col]
             for (l, fraction, delay), by_step in sorted(curves.items()):
                 if l == learner and by_step.get(step):
-                    ax.plot(mean_curve(by_step[step], window), color=colors[fraction], linestyle=styles[delay], linewidth=1.0, label=f"p={fraction:g}, d={delay}")
+                    curve = mean_curve(by_step[step], window)
+                    every = max(1, -(-curve.size // POINTS))  # at most POINTS points per line (a small PNG)
+                    ax.plot(np.arange(curve.size)[::every], curve[::every], color=colors[fraction], linestyle=styles[delay], linewidth=1.0, label=f"p={fraction:g}, d={delay}")
             if step in reference.get(learner, {}):
                 ax.axhline(reference[learner][step], color="black", linestyle=(0, (4, 2)), linewidth=1.0, label="incremental")
             ax.set_title(f"{learner}: day position {step + 1}", fontsize=8)
@@ -173,6 +177,6 @@ def write_prequential(results, out: Path) -> list[Path]:
     fig = prequential_figure(curves, {l: {p: v for p, v in d.items()} for l, d in reference.items()}, smoothing_of(results.runs)) if curves else None
     if fig is not None:
         path = out / f"{NAME}.png"
-        fig.savefig(path, format="png", dpi=DPI)
+        fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"optimize": True})
         written.append(path)
     return written

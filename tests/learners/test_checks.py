@@ -145,4 +145,5 @@ class NearestCentroid(Learner):
 
 def test_a_new_learner_written_outside_the_package_is_checked_the_same_way():
     ran = check_learner(NearestCentroid)
-    assert "check_update_equals_fit_on_the_union" in ran and "check_learn_one_equals_fit_on_the_union" not in ran
+    # learn_one is Learner's default (update on one window): exact too, so checked as well
+    assert "check_update_equals_fit_on_the_union" in ran and "check_learn_one_equals_fit_on_the_union" in ran
