@@ -11,7 +11,8 @@ Reads the per-window curves every run folder wrote (``prequential/<unit>.csv``, 
   ``incremental`` setting's balanced accuracy at that position (mean over its streams).
 * ``prequential.md`` / ``.csv``: mean prequential balanced accuracy per later day position
   (the rows' ``R[j, j]``, mean over streams and test repetitions) for each learner, fraction and
-  delay, against ``incremental`` at the same positions.
+  delay, against ``incremental`` at the same positions, and the next day's accuracy before its
+  calibration (``R[j-1, j]``: what the within-day learning carried into the next day).
 
 Example:
     >>> moving_mean(np.array([1, 0, 1, 1]), 2).tolist()
@@ -83,12 +84,13 @@ def mean_curve(curves: list[np.ndarray], window: int) -> np.ndarray:
     return np.nanmean(grid, axis=0)
 
 
-def per_position(rows: list[dict]) -> dict[tuple, dict[int, float]]:
-    """``(learner, setting, fraction, delay) -> day position -> mean accuracy`` over the per-day
-    rows of ``incremental`` and ``prequential`` at positions >= 1."""
+def per_position(rows: list[dict], lag: int = 0) -> dict[tuple, dict[int, float]]:
+    """``(learner, setting, fraction, delay) -> day position -> mean accuracy`` over the rows of
+    ``incremental`` and ``prequential`` at positions >= 1 with ``step == day_position - lag``
+    (0: the per-day rows ``R[j, j]``; 1: the next day before its calibration, ``R[j-1, j]``)."""
     cells: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
-        if r["setting"] in ("incremental", "prequential") and r["day_position"] >= 1:
+        if r["setting"] in ("incremental", "prequential") and r["day_position"] >= 1 and r["step"] == r["day_position"] - lag:
             key = (r["learner"], r["setting"], float(r.get("label_fraction") or 0.0), int(r.get("label_delay") or 0))
             cells[key][r["day_position"]].append(r["accuracy"])
     return {k: {p: float(np.mean(v)) for p, v in sorted(d.items())} for k, d in cells.items()}
@@ -96,8 +98,10 @@ def per_position(rows: list[dict]) -> dict[tuple, dict[int, float]]:
 
 def table_rows(rows: list[dict]) -> list[dict]:
     """One row per (learner, fraction, delay) of ``prequential``: the mean accuracy per later
-    day position, their mean, and ``incremental``'s (and the difference) at the same positions."""
-    means = per_position(rows)
+    day position, their mean, and ``incremental``'s (and the difference) at the same positions;
+    ``next_day``: the mean ``R[j-1, j]`` (the model after day ``j-1``, within-day learning
+    included, on day ``j`` before its calibration), and ``incremental``'s."""
+    means, ahead = per_position(rows), per_position(rows, lag=1)
     out = []
     for (learner, setting, fraction, delay), by_pos in sorted(means.items()):
         if setting != "prequential":
@@ -108,6 +112,10 @@ def table_rows(rows: list[dict]) -> list[dict]:
         row["later_days"] = float(np.mean(list(by_pos.values())))
         row["incremental"] = float(np.mean([incremental[p] for p in shared])) if shared else float("nan")
         row["difference"] = float(np.mean([by_pos[p] - incremental[p] for p in shared])) if shared else float("nan")
+        mine = ahead.get((learner, setting, fraction, delay), {})
+        theirs = next((v for (l, s, _, _), v in ahead.items() if l == learner and s == "incremental"), {})
+        row["next_day"] = float(np.mean(list(mine.values()))) if mine else float("nan")
+        row["next_day_incremental"] = float(np.mean(list(theirs.values()))) if theirs else float("nan")
         out.append(row)
     return out
 
@@ -120,7 +128,8 @@ def prequential_figure(curves: dict, reference: dict, window: int):
     steps = sorted({s for by_step in curves.values() for s in by_step if s >= 1})
     if not learners or not steps:
         return None
-    fig = Figure(figsize=(2.1 * len(steps) + 0.8, 1.8 * len(learners) + 0.7))
+    width = max(2.1 * len(steps) + 0.8, 6.4)
+    fig = Figure(figsize=(width, 1.8 * len(learners) + 0.8))
     axes = fig.subplots(len(learners), len(steps), squeeze=False, sharey=True)
     fractions = sorted({k[1] for k in curves})
     colors = {f: c for f, c in zip(fractions, ["tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"] * 4)}
@@ -142,31 +151,31 @@ def prequential_figure(curves: dict, reference: dict, window: int):
                 ax.set_xlabel("test window of the day (stream order)", fontsize=7)
         axes[row, 0].set_ylabel(f"accuracy, moving mean of {window}", fontsize=7)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), int(width / 1.35)), fontsize=6.5, frameon=False)
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     return fig
 
 
 def write_prequential(results, out: Path) -> list[Path]:
     """Figure and tables when the rows hold the ``prequential`` setting; the files written."""
-    rows = [r for r in results.per_day_rows() if r["setting"] in ("incremental", "prequential")]
+    rows = [r for r in results.rows if r["setting"] in ("incremental", "prequential") and r["step"] in (r["day_position"], r["day_position"] - 1)]
     if not any(r["setting"] == "prequential" for r in rows):
         return []
     written = []
     table = table_rows(rows)
     if table:
         positions = sorted({k for t in table for k in t if k.startswith("day_position_")}, key=lambda k: int(k.rsplit("_", 1)[1]))
-        fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference"]
+        fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference", "next_day", "next_day_incremental"]
         path = out / f"{NAME}.csv"
         with open(path, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields, restval="")
             writer.writeheader()
             writer.writerows(table)
         written.append(path)
-        header = "| learner | fraction | delay | " + " | ".join(f"day {int(p.rsplit('_', 1)[1]) + 1}" for p in positions) + " | later days | incremental | prequential - incremental |"
+        header = "| learner | fraction | delay | " + " | ".join(f"day {int(p.rsplit('_', 1)[1]) + 1}" for p in positions) + " | later days | incremental | prequential - incremental | next day before calibration: prequential | incremental |"
         lines = [
             f"| {t['learner']} | {t['fraction']:g} | {t['delay']} | " + " | ".join(f"{t[p]:.3f}" if p in t else "" for p in positions)
-            + f" | {t['later_days']:.3f} | {t['incremental']:.3f} | {t['difference']:+.3f} |"
+            + f" | {t['later_days']:.3f} | {t['incremental']:.3f} | {t['difference']:+.3f} | {t['next_day']:.3f} | {t['next_day_incremental']:.3f} |"
             for t in table
         ]
         path = out / f"{NAME}.md"
