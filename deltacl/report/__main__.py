@@ -24,6 +24,7 @@ from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import adaptation, figures
 from deltacl.report.budget import write_budget_report
+from deltacl.report.prequential import write_prequential
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.recency import write_recency
 from deltacl.report.results import load_results
@@ -92,6 +93,7 @@ def write_report(
     clock = time.perf_counter()
     tables = write_tables(results, out)
     tables += write_recency(results.columns, out)  # only when the forgetting factor or memory_days varies
+    tables += write_prequential(results, out)  # the prequential setting's curves and table, when the rows hold it
     log.add("tables", time.perf_counter() - clock, len(tables))
     return written + tables
 

@@ -18,15 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from deltacl.errors import DataFormatError
+from deltacl.scenarios.store import DEFAULTS  # columns appended to results.csv later, and what a file without one means
 
-#: Key columns appended to results.csv later: name -> the value a file without the column means.
-OPTIONAL_KEY = {"later_repetitions": "-1"}
 #: What makes a row unique across runs.
 ROW_KEY = ("subject", "order", "setting", "learner", "step", "day", "test_repetition")
-#: ... together with these, where a file has them (the value a file without one means):
-#: the calibration budget of later days, and runs of a sweep over a hyperparameter (e.g.
-#: ``learner.forgetting``) or ``scenario.memory_days``, which share every :data:`ROW_KEY` and differ here.
-OPTIONAL_KEY = {"later_repetitions": "-1", "hyperparameters": "{}", "memory_days": "0"}
+#: ... together with these, where a file has them (the value a file without one means): the
+#: calibration budget of later days, the ``prequential`` setting's label fraction and delay, and
+#: runs of a sweep over a hyperparameter (e.g. ``learner.forgetting``) or ``scenario.memory_days``,
+#: which share every :data:`ROW_KEY` and differ here.
+OPTIONAL_KEY = {"hyperparameters": "{}", **{k: str(DEFAULTS[k]) for k in ("later_repetitions", "memory_days", "label_fraction", "label_delay")}}
 
 
 #: numeric columns, converted once per file
@@ -100,7 +100,7 @@ def read_columns(path: Path) -> dict[str, list]:
     if bad is not None:
         raise DataFormatError(path, f"line {bad}", f"{len(header)} fields as in the header", len(body[bad - 2]))
     columns = {name: list(values) for name, values in zip(header, zip(*body))} if body else {name: [] for name in header}
-    for name, default in OPTIONAL_KEY.items():
+    for name, default in {**OPTIONAL_KEY, **{k: str(v) for k, v in DEFAULTS.items()}}.items():  # a file written before the column
         columns.setdefault(name, [default] * len(body))
     for name, convert in [*((k, int) for k in INT_COLUMNS), ("accuracy", float)]:
         try:

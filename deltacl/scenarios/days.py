@@ -11,6 +11,9 @@ For one subject and one order of its days, each *setting* is a stream:
 * ``renormalize`` and ``self_training``: label-free daily adaptation (the day's own
   normalization statistics; plus pseudo-labels of the day's calibration windows), see
   :mod:`deltacl.scenarios.adaptation`.
+* ``prequential``: as ``incremental``, then each day's test windows are streamed
+  test-then-train (:mod:`deltacl.scenarios.prequential`: predict, then learn the labelled
+  ones with ``learn_one``); its rows hold the streamed predictions' accuracy.
 
 After every experience the model is tested on the test split of every day of the order,
 which fills the accuracy matrix (:class:`~deltacl.metrics.AccuracyMatrix`); the result
@@ -42,10 +45,11 @@ from deltacl.scenarios.adaptation import PseudoLabels, SelfTraining, self_train_
 from deltacl.scenarios.budget import CalibrationBudget
 from deltacl.scenarios.experiences import Experience
 from deltacl.scenarios.memory import MemoryWindow
+from deltacl.scenarios.prequential import Prequential, StreamedDay, check_learner, stream_day
 from deltacl.scenarios.store import ResultRow, StreamFacts
 
-SETTINGS = ("batch", "renormalize", "self_training", "incremental", "joint")
-#: what runs when ``settings`` is not given (the paper's settings and the joint upper bound)
+SETTINGS = ("batch", "renormalize", "self_training", "incremental", "joint", "prequential")
+#: what runs when ``settings`` is not given (the paper's settings and the joint upper bound; the others are asked for by name)
 DEFAULT_SETTINGS = ("batch", "incremental", "joint")
 
 
@@ -62,6 +66,8 @@ class StreamResult:
     matrix: AccuracyMatrix
     learner: Learner
     timings: dict[str, float] = field(default_factory=dict)
+    #: ``prequential``: every streamed day of the orders run together (in the first result only)
+    streamed: list[StreamedDay] = field(default_factory=list)
 
 
 def explicit_orders(orders: object) -> list[tuple[int, ...]]:
@@ -122,6 +128,8 @@ class DaysScenario:
             (:class:`~deltacl.scenarios.adaptation.SelfTraining`).
         memory_days: ``None`` keeps every day (the paper); ``N >= 1``: the model keeps only the
             last ``N`` days (:mod:`deltacl.scenarios.memory`).
+        prequential: ``{delay, fraction, smoothing}`` of the ``prequential`` setting
+            (:class:`~deltacl.scenarios.prequential.Prequential`, checked there).
     """
 
     def __init__(
@@ -132,8 +140,10 @@ class DaysScenario:
         evaluate: str = "matrix",
         self_training: object = None,
         memory_days: int | None = None,
+        prequential: dict | None = None,
     ) -> None:
         self.memory = MemoryWindow(memory_days)
+        self.prequential = Prequential.from_config(prequential)
         if evaluate not in ("matrix", "summary"):
             raise ConfigError("scenario.evaluate", "'matrix' or 'summary'", evaluate)
         self.evaluate = evaluate
@@ -199,6 +209,7 @@ class DaysScenario:
             children.setdefault(tuple(order), [])
         all_days = sorted(experiences)
         timings = {"fit_s": 0.0, "update_s": 0.0, "predict_s": 0.0, "predicted_windows": 0}
+        streamed: list[StreamedDay] = []
         evaluations: dict[tuple[int, ...], dict[int, list[tuple[int, float, int]]]] = {}
         final: dict[tuple[int, ...], Learner] = {}
         features = features if features is not None else TestFeatures()
@@ -216,6 +227,10 @@ class DaysScenario:
             elif setting == "incremental":
                 self.memory.incremental_step(learner, prefix, experiences)
                 timings["update_s"] += time.perf_counter() - start
+            elif setting == "prequential":
+                if exp.calibration.y.numel():  # no recording (later budget 0): the day is learned from its stream only
+                    learner.update(exp.calibration.x, exp.calibration.y)
+                timings["update_s"] += time.perf_counter() - start
             elif setting == "joint":
                 self.memory.refit(learner, prefix, experiences)
                 timings["fit_s"] += time.perf_counter() - start
@@ -225,7 +240,11 @@ class DaysScenario:
             rule = self.memory.update_rule(setting, learner)
             kids = children[prefix]
             wanted = all_days if self.evaluate == "matrix" or not kids else sorted({prefix[-1], *kids})
-            if setting in ("batch", "renormalize") and step > 0:  # the day-1 model (each day's own normalization does not depend on the prefix): reuse its scores
+            if setting == "prequential":  # the day streamed, then only days not learned yet (no leak)
+                per_rep, day = stream_day(self.prequential, learner, prefix, exp, facts, timings)
+                streamed.append(day)
+                evaluations[prefix] = {prefix[-1]: per_rep, **{d: self._test(learner, experiences[d], n_classes, timings, features) for d in wanted if d not in prefix}}
+            elif setting in ("batch", "renormalize") and step > 0:  # the day-1 model (each day's own normalization does not depend on the prefix): reuse its scores
                 root = evaluations[prefix[:1]]
                 missing = [d for d in wanted if d not in root]
                 root.update({d: self._test(learner, experiences[d], n_classes, timings, features) for d in missing})
@@ -239,11 +258,15 @@ class DaysScenario:
 
         roots = children[()]
         for index, day in enumerate(roots):
-            visit((day,), make_learner())
+            learner = make_learner()
+            if setting == "prequential":
+                check_learner(type(learner), [setting])
+            visit((day,), learner)
         results = []
         for order in orders:
             order = tuple(order)
             results.append(self._collect(order, evaluations, final[order], rule, setting, facts, timings if not results else {}, pseudo))
+        results[0].streamed.extend(streamed)
         return results
 
     def _collect(self, order, evaluations, learner, rule, setting, facts: StreamFacts, timings, pseudo) -> StreamResult:
@@ -253,11 +276,14 @@ class DaysScenario:
         name = order_name(order)
         hyperparameters = json.dumps(learner.hyperparameters(), sort_keys=True)
         position_of = {day: i for i, day in enumerate(order)}
+        extra = self.prequential.row_columns() if setting == "prequential" else {}  # other settings: the columns' neutral defaults
         for step in range(n):
             node = evaluations[order[: step + 1]]
             added = pseudo.get(order[: step + 1], PseudoLabels())
             if self.evaluate == "summary" and step < n - 1:  # this order's cells only (the node may hold more)
                 node = {d: node[d] for d in order[step : step + 2]}
+            elif self.evaluate == "matrix" and setting == "prequential":  # the days of this order not learned yet
+                node = {d: node[d] for d in order[step:]}
             for day in sorted(node, key=position_of.__getitem__):
                 per_rep = node[day]
                 position = position_of[day]
@@ -265,7 +291,7 @@ class DaysScenario:
                 for rep, acc, count in per_rep:
                     rows.append(facts.row(
                         order=name, setting=setting, update_rule=rule, step=step, trained_day=order[step], day=day,
-                        day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters,
+                        day_position=position, test_repetition=rep, accuracy=acc, n_windows=count, hyperparameters=hyperparameters, **extra,
                         pseudo_labelled=added.count, pseudo_label_accuracy=added.accuracy,
                         memory_days=self.memory.column(setting),
                     ))

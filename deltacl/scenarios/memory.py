@@ -11,7 +11,8 @@
   instead, and its rows say so: ``update_rule = "window_retrain"``.
 * ``joint``: re-fit on the kept days' calibration splits: the batch reference of the window.
 * ``batch``: the day-1 model, never updated: the window does not apply.
-* ``renormalize`` / ``self_training`` (label-free): not windowed either; their rows record 0.
+* ``renormalize`` / ``self_training`` (label-free) and ``prequential`` (within-day learning of
+  the test windows, which no block downdate could remove): not windowed; their rows record 0.
 * A later calibration budget of 0 (days without a recording) is refused with a window
   (:meth:`check_budget`): the window could hold no labelled day.
 
@@ -42,7 +43,7 @@ from deltacl.learners.base import Learner
 from deltacl.scenarios.experiences import Experience
 
 #: the settings the window applies to: those that learn from labels (``batch`` never updates; the
-#: label-free settings keep every day, their rows say ``memory_days = 0``)
+#: label-free settings and ``prequential`` keep every day, their rows say ``memory_days = 0``)
 WINDOWED = ("incremental", "joint")
 
 #: ``update_rule`` of incremental rows whose learner has no ``forget``: a re-fit on the kept days
@@ -90,7 +91,7 @@ class MemoryWindow:
         """The rule the rows record: the learner's own, or :data:`WINDOW_RETRAIN` (no ``forget``)."""
         if setting == "incremental" and self.days is not None and not learner.can_forget():
             return WINDOW_RETRAIN
-        return {"batch": "none", "renormalize": "none", "self_training": learner.update_rule, "incremental": learner.update_rule, "joint": "joint_retrain"}[setting]
+        return {"batch": "none", "renormalize": "none", "self_training": learner.update_rule, "incremental": learner.update_rule, "joint": "joint_retrain", "prequential": learner.update_rule}[setting]
 
     def incremental_step(self, learner: Learner, prefix: tuple[int, ...], experiences: Mapping[int, Experience]) -> None:
         """Day ``prefix[-1]`` arrives (not the first): update, then drop the day leaving the window."""

@@ -60,6 +60,10 @@ from deltacl.errors import DeltaclError
 #: done without them.
 RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra", "threads", "cache")
 RUN_ONLY_SUBKEYS = (("selection", "threads"),)
+#: config keys added after run folders were written, that cannot have changed the results of a
+#: folder whose fingerprint lacks them (``scenario.prequential``: only the prequential setting,
+#: new with the key, reads it): compared only where the stored fingerprint has them
+ADDED_KEYS = ("scenario.prequential",)
 #: Version of the run folder's layout (part file names, fingerprint contents). A folder of
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).
@@ -69,6 +73,7 @@ FOLDER_FORMAT = 2
 #: folder resumes with nothing recomputed): dotted key -> neutral value.
 ADDED_KEYS: dict[str, Any] = {
     "scenario.self_training.threshold": 0.1, "scenario.self_training.class_cap": 1.0, "scenario.memory_days": None,
+    "scenario.prequential.delay": 0, "scenario.prequential.fraction": 1.0, "scenario.prequential.smoothing": 50,
 }
 FINGERPRINT = "fingerprint.json"
 LOCK = ".lock"

@@ -106,6 +106,10 @@ class ResultRow:
     #: 0 = every day (the paper, and always for ``batch``). Files written before it lack it: 0.
     #: (The label-free settings keep every day: 0.)
     memory_days: int = 0
+    #: ``prequential``: windows between a prediction and its label, and the share of test
+    #: windows labelled (``scenario.prequential``); every other setting learns no test window: 0, 0.0
+    label_delay: int = 0
+    label_fraction: float = 0.0
 
     def to_csv_dict(self) -> dict[str, object]:
         """Column -> value, in :data:`COLUMNS` order (``csv`` writes each value's ``str``)."""
@@ -241,7 +245,7 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
 
 
 #: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled", "memory_days")
+INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled", "memory_days", "label_delay")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -267,16 +271,15 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
         if header != COLUMNS[: len(header)] or not all(name in DEFAULTS for name in missing):  # older files lack trailing defaulted columns
             raise DataFormatError(path, "header", f"the results header {list(COLUMNS)}", list(header))
         rows = list(reader)
-        for row in rows if missing else ():
-            if None not in row and all(v is not None for v in row.values()):
-                row.update({name: str(DEFAULTS[name]) for name in missing})
+        later = {name: str(DEFAULTS[name]) for name in missing}  # what a file written before these columns means
     except csv.Error as exc:
         raise DataFormatError(path, "rows", "valid CSV", f"{exc}") from None
     if unit is not None and not rows:
         raise DataFormatError(path, "rows", "at least one result row", "none")
     for line, row in enumerate(rows, start=2):
         if None in row or any(v is None for v in row.values()):
-            raise DataFormatError(path, f"line {line}", f"{len(COLUMNS)} values", f"{len(row) - (None in row) + len(row.get(None) or [])} values")
+            raise DataFormatError(path, f"line {line}", f"{len(header)} values", f"{len(row) - (None in row) + len(row.get(None) or [])} values")
+        row.update(later)
         for name in TEXT_COLUMNS:
             if not row[name]:
                 raise DataFormatError(path, f"line {line}: {name}", "a value", "empty")
@@ -292,6 +295,9 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
         if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
             raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
         _check_pseudo_labels(path, line, row)
+        fraction = row["label_fraction"]
+        if not (_is_float(fraction) and 0.0 <= float(fraction) <= 1.0):
+            raise DataFormatError(path, f"line {line}: label_fraction", "a number in [0, 1]", repr(fraction))
         try:
             params = json.loads(row["hyperparameters"])
         except ValueError:
@@ -316,6 +322,13 @@ def _check_pseudo_labels(path: Path, line: int, row: dict[str, str]) -> None:
         raise DataFormatError(path, f"line {line}: pseudo_label_accuracy", "a number in [0, 1] (NaN when no window was pseudo-labelled)", repr(text))
     if not text:  # empty reads as NaN: written back as such
         row["pseudo_label_accuracy"] = "nan"
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
 
 
 def _units_of(row: dict[str, str]) -> tuple[str, ...]:

@@ -176,12 +176,13 @@ def test_kpca_cap_keeps_every_day_and_small_samples_untouched(two_runs):
 def test_columnar_loading_gives_the_rows_of_a_plain_csv_reader(two_runs, tmp_path):
     from deltacl.errors import DataFormatError
     from deltacl.report.results import OPTIONAL_KEY, load_results
+    from deltacl.scenarios.store import DEFAULTS
 
     reference = []
     for path in sorted(two_runs.rglob("results.csv")):
         with open(path, newline="") as f:
             for row in csv.DictReader(f):
-                reference.append({**OPTIONAL_KEY, **row, **{k: int(row[k]) for k in ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")}, "accuracy": float(row["accuracy"])})
+                reference.append({**OPTIONAL_KEY, **{k: str(v) for k, v in DEFAULTS.items()}, **row, **{k: int(row[k]) for k in ("step", "day", "day_position", "test_repetition", "n_windows", "n_classes")}, "accuracy": float(row["accuracy"])})
     results = load_results([str(two_runs / "rf_rlsc"), str(two_runs / "rlsc"), str(two_runs / "rf_rlsc")])  # the repeat is merged away
     assert results.rows == reference
     assert results.per_day_rows() == [r for r in reference if r["step"] == r["day_position"]]

@@ -130,7 +130,7 @@ def test_memory_days_is_checked_when_the_study_is_built(compose):
 def test_an_old_part_without_the_column_resumes_and_reads_as_all_days(tmp_path):
     row = FACTS.row(order="0-1", setting="incremental", update_rule="exact", step=1, trained_day=1, day=0, day_position=0,
                     test_repetition=2, accuracy=0.5, n_windows=10, hyperparameters="{}")
-    assert COLUMNS[-1] == "memory_days" and row.memory_days == 0
+    assert "memory_days" in COLUMNS and row.memory_days == 0
     store = ResultStore(tmp_path)
     key = UnitKey("S1", "0-1", "incremental", "rlsc")
     store.write(key, [row])
