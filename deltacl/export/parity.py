@@ -5,9 +5,10 @@ each tick dtype: the learner is fit on day ``a``'s calibration split (normalized
 min-max statistics) and exported as the TorchScript controller (saved and re-loaded); on day
 ``b`` the controller runs :meth:`~deltacl.export.controller.Controller.renormalize` and
 :meth:`~deltacl.export.controller.Controller.self_train` on the calibration windows, the
-offline learner the learner-level path (``min_max_fit`` / ``min_max_apply`` of the day,
-``learner.scores`` -> :func:`~deltacl.learners.pseudo_labels.select_confident` ->
-``learner.update``). Then day ``b`` is streamed tick by tick (reset at each run) and the
+offline learner the days scenario's own ``self_training`` step (``min_max_fit`` /
+``min_max_apply`` of the day, then :func:`deltacl.scenarios.adaptation.self_train_day`:
+the selection of :func:`~deltacl.scenarios.adaptation.self_training_step` and ``learner.update``),
+with the scenario's default rule (``scenario.self_training``: threshold 0.1, class cap 1.0). Then day ``b`` is streamed tick by tick (reset at each run) and the
 ticks' decisions are compared with the adapted learner's on the same windows (the device's
 :meth:`~deltacl.export.controller.Controller.features` of each run, equal to the offline
 causal chain: ``tests/export/test_controller.py``). The tests check the same on small data
@@ -29,9 +30,9 @@ import torch
 
 from deltacl.export.build import controller_from_checkpoint, load_controller, save_controller
 from deltacl.learners import RFRLSC, RLSC
-from deltacl.learners.pseudo_labels import select_confident
+from deltacl.scenarios.adaptation import SelfTraining, self_train_day, self_training_step
 from deltacl.scenarios.checkpoint import save_checkpoint
-from deltacl.scenarios.experiences import DaySplits
+from deltacl.scenarios.experiences import DaySplits, Split
 from deltacl.signal.chain import SignalChain
 from deltacl.signal.normalize import MinMaxStats, min_max_apply, min_max_fit
 
@@ -66,12 +67,11 @@ def day_pair(recordings, chain, days, name, a, b, dtype, threshold, class_cap, f
     device.renormalize(windows)
     minimum, _, scale = min_max_fit(windows)
     x = min_max_apply(windows, minimum, scale)
-    index, positions = select_confident(learner.scores(x), threshold, class_cap)
-    labels = learner.classes[positions]
+    index, labels = self_training_step(learner, x, threshold, class_cap)
     chosen, chosen_labels = device.pseudo_labels(windows, threshold, class_cap)
     added = device.self_train(windows, threshold, class_cap)
-    if index.numel():
-        learner.update(x[index], labels)
+    cal_b = days[b].windows.select(days[b].calibration_mask)  # its labels only score the pseudo-labels
+    self_train_day(learner, Split(x, cal_b.labels, cal_b.repetitions), SelfTraining(threshold, class_cap))
 
     raw: List[int] = []
     scores: List[torch.Tensor] = []
@@ -122,8 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("dataset", choices=["flexemg", "synthetic"])
     parser.add_argument("--root", default="../shared/data/flexemg", help="the flexemg folder")
     parser.add_argument("--pairs", choices=["next", "all"], default="next", help="day d -> d + 1, or every ordered pair")
-    parser.add_argument("--threshold", type=float, default=0.3, help="select_confident's margin threshold (the tests' value, not tuned)")
-    parser.add_argument("--class-cap", type=float, default=0.6, help="select_confident's class cap (the tests' value, not tuned)")
+    parser.add_argument("--threshold", type=float, default=SelfTraining.threshold, help="the margin a window needs (default: scenario.self_training's)")
+    parser.add_argument("--class-cap", type=float, default=SelfTraining.class_cap, help="each class's cap (default: scenario.self_training's)")
     args = parser.parse_args(argv)
     print(markdown(parity_rows(args.dataset, args.root, args.pairs, args.threshold, args.class_cap)))
     return 0

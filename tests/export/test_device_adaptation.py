@@ -1,10 +1,10 @@
 """The device's label-free daily routine: ``renormalize`` and ``self_train`` of the exported controller.
 
-The reference is the offline learner-level path (issue 15): an RLSC / RF-RLSC learner fit on
-day 1, the day's raw calibration windows normalized with that day's own statistics
-(``min_max_fit`` / ``min_max_apply``), ``learner.scores`` -> ``select_confident`` ->
-``learner.update(x[index], learner.classes[positions])`` (:func:`offline_self_training`;
-re-point it at the scenario's step function when that exists). The controller under test is
+The reference is the days scenario's own ``self_training`` step (issue 15): an RLSC / RF-RLSC
+learner fit on day 1, the day's raw calibration windows normalized with that day's own
+statistics (``min_max_fit`` / ``min_max_apply``), then
+:func:`deltacl.scenarios.adaptation.self_train_day` (the selection of ``self_training_step``,
+then ``learner.update`` with the pseudo-labels). The controller under test is
 the TorchScript module saved and re-loaded (the file a device gets), in float64 and float32.
 """
 
@@ -20,8 +20,9 @@ from deltacl.export.formats import load_exported, save_exported
 from deltacl.export.parity import day_pair, markdown
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.learners.pseudo_labels import select_confident
+from deltacl.scenarios.adaptation import SelfTraining, self_train_day, self_training_step
 from deltacl.scenarios.checkpoint import save_checkpoint
-from deltacl.scenarios.experiences import DaySplits
+from deltacl.scenarios.experiences import DaySplits, Split
 from deltacl.signal.normalize import MinMaxStats, min_max_apply, min_max_fit
 from test_controller import CHAIN, SMALL, stream_decisions
 
@@ -32,16 +33,6 @@ LEARNERS = {
     "rlsc_forgetting": lambda: RLSC(lam=0.1, forgetting=0.9),
 }
 MODEL_STATE = ("factor", "targets", "weights64", "weights", "bias", "seen", "tick_offset")
-
-
-def offline_self_training(learner, x: torch.Tensor, threshold: float, class_cap: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """The offline selection: ``(index, labels)`` of the windows ``learner.update`` gets.
-
-    To re-point the parity tests at the scenario's own step, make this
-    ``return deltacl.scenarios.adaptation.self_training_step(learner, x, threshold, class_cap)``.
-    """
-    index, positions = select_confident(learner.scores(x), threshold, class_cap)
-    return index, learner.classes[positions]
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +95,7 @@ def test_device_self_training_equals_the_offline_learner(study, tmp_path, name, 
     controller.renormalize(cal.features)
     minimum, _, scale = min_max_fit(cal.features)
     x = min_max_apply(cal.features, minimum, scale)
-    index, labels = offline_self_training(learner, x, THRESHOLD, CLASS_CAP)
+    index, labels = self_training_step(learner, x, THRESHOLD, CLASS_CAP)
     assert 0 < index.numel() < x.shape[0]
 
     got_index, got_labels = controller.pseudo_labels(cal.features, THRESHOLD, CLASS_CAP)
@@ -116,7 +107,8 @@ def test_device_self_training_equals_the_offline_learner(study, tmp_path, name, 
     assert (learner.classes.numpy()[scores.argmax(1)] == labels.numpy()).all()
 
     assert controller.self_train(cal.features, THRESHOLD, CLASS_CAP) == index.numel()
-    learner.update(x[index], labels)
+    added = self_train_day(learner, Split(x, cal.labels, cal.repetitions), SelfTraining(THRESHOLD, CLASS_CAP))  # the scenario's step
+    assert added.count == index.numel()
     assert float((controller.weights64[:, learner.classes] - learner.weights).abs().max()) < 1e-10
     assert float((torch.triu(controller.factor) - learner.factor).abs().max()) < 1e-10
 
@@ -167,7 +159,7 @@ def test_refused_self_training_input_changes_nothing(study, tmp_path):
         ((-cal, THRESHOLD, CLASS_CAP), r"Controller.self_train: expected raw RMS windows in \[0, fault_limit"),
         ((cal[:, :5], THRESHOLD, CLASS_CAP), r"Controller.self_train: expected non-empty \(n, channels\) RMS windows with channels = 64"),
         ((cal, -0.1, CLASS_CAP), r"select_confident: threshold must be >= 0"),
-        ((cal, THRESHOLD, 0.0), r"select_confident: class_cap must be > 0"),
+        ((cal, THRESHOLD, 0.0), r"select_confident: class_cap must be finite and > 0"),
         ((cal, THRESHOLD, float("inf")), r"Controller.self_train: threshold and class_cap must be finite numbers"),
         ((cal, float("nan"), CLASS_CAP), r"Controller.self_train: threshold and class_cap must be finite numbers"),
     ]
