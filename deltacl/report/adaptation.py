@@ -4,7 +4,8 @@ Written by ``python -m deltacl.report`` when the rows hold a label-free setting
 (:mod:`deltacl.scenarios.adaptation`), from the per-day rows (``R[j, j]``) only:
 
 * ``adaptation.md`` / ``.csv``: later-day accuracy (day positions 1.., each day right after its
-  own experience) per learner and setting: the mean over orders of each order's mean, its
+  own experience) per learner and setting: the mean over orders of each order's mean (the mean
+  over its later days of each day's mean over its test repetitions), its
   standard deviation, minimum and maximum over orders, and the number of orders;
 * ``adaptation_pseudo_labels.md`` / ``.csv``: per learner and day position, the windows
   self-training added (mean over orders), their pseudo-label accuracy (pooled: correct / added),
@@ -12,7 +13,8 @@ Written by ``python -m deltacl.report`` when the rows hold a label-free setting
   the pseudo-labels): the mean, and how often it hurt, with the pooled pseudo-label accuracy of
   the steps that hurt and of those that helped (confirmation bias in numbers);
 * ``adaptation.png``: the later-day accuracy per setting (a box over orders per learner), and
-  each self-training step's change over ``renormalize`` against its pseudo-label accuracy.
+  each self-training step's accuracy over ``renormalize`` on its day (the two models' difference, so it
+  carries the earlier steps' pseudo-labels too) against its pseudo-label accuracy.
 
 Example:
     >>> rows = [dict(subject="S", learner="rlsc", setting=s, order=o, step=p, day_position=p, day=p, test_repetition=2,
@@ -49,13 +51,22 @@ def _later(rows: list[dict]) -> list[dict]:
 
 
 def order_means(rows: list[dict]) -> dict[tuple[str, str], dict[tuple[str, str], float]]:
-    """``(learner, setting) -> {(subject, order): mean later-day accuracy}`` (per-day rows)."""
-    cells: dict[tuple, list[float]] = defaultdict(list)
+    """``(learner, setting) -> {(subject, order): mean later-day accuracy}`` (per-day rows):
+    each day's accuracy is the mean over its test repetitions, and an order's the mean over its
+    later days, so a day with more test repetitions does not weigh more (as in the budget table
+    and the run's summary).
+
+    >>> rows = [dict(subject="S", learner="rlsc", setting="batch", order="0-1-2", day_position=p, accuracy=a)
+    ...         for p, a in [(1, 1.0), (2, 0.0), (2, 0.0), (2, 0.0)]]
+    >>> dict(order_means(rows))  # (1.0 + 0.0) / 2, not 1 / 4
+    {('rlsc', 'batch'): {('S', '0-1-2'): 0.5}}
+    """
+    cells: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
     for r in _later(rows):
-        cells[(r["learner"], r["setting"], r["subject"], r["order"])].append(float(r["accuracy"]))
+        cells[(r["learner"], r["setting"], r["subject"], r["order"])][int(r["day_position"])].append(float(r["accuracy"]))
     out: dict[tuple[str, str], dict[tuple[str, str], float]] = defaultdict(dict)
-    for (learner, setting, subject, order), values in cells.items():
-        out[(learner, setting)][(subject, order)] = float(np.mean(values))
+    for (learner, setting, subject, order), days in cells.items():
+        out[(learner, setting)][(subject, order)] = float(np.mean([np.mean(v) for v in days.values()]))
     return out
 
 

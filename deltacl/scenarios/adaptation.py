@@ -32,7 +32,7 @@ margin on that scale. Its default, 0.1, was chosen from a sweep of 0, 0.1, 0.25,
 synthetic default (chronological + reverse) and flexemg 001 (all orders), RLSC and RF-RLSC,
 frozen normalization: the only value where self-training was never worse than ``renormalize``
 in any of the four (data set, learner) cells, later-day accuracy +0.050 / +0.069 (synthetic
-RLSC / RF-RLSC), +0.050 / +0.000 (flexemg); 0 was best on average but cost RF-RLSC on flexemg
+RLSC / RF-RLSC), +0.046 / +0.003 (flexemg; each day first averaged over its test repetitions); 0 was best on average but cost RF-RLSC on flexemg
 0.022. For LDA (softmax posteriors saturate near 0 / 1) and kNN with ``k = 1`` (every margin
 is 1) a threshold between 0 and 0.5 filters almost no window out: there the class cap alone
 decides what is added.
