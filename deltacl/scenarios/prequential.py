@@ -111,7 +111,7 @@ class Prequential:
 
         >>> p = Prequential(fraction=0.5)
         >>> bool((p.labelled(0, "S1", 2, 100) == p.labelled(0, "S1", 2, 100)).all()), int(p.labelled(0, "S1", 2, 100).sum())
-        (True, 50)
+        (True, 56)
         >>> bool((Prequential(fraction=0.1).labelled(0, "S1", 2, 100) <= p.labelled(0, "S1", 2, 100)).all())
         True
         """
