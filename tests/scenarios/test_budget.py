@@ -200,3 +200,23 @@ def test_budget_values_and_tags():
     b = CalibrationBudget.parse({"first": 1, "later": [2, 0]})
     assert (b.values, b.test_from, b.unit_tag(2), b.unit_tag(0), b.train_repetitions(3)) == ((0, 1, 2), 2, "later2", "later0", 5)
     assert CalibrationBudget.parse({"first": 2, "later": 2}).unit_tag(2) == ""
+
+
+def test_every_setting_runs_a_day_without_recording(tmp_path):
+    """The budget axis beside the other options: no setting calls ``update`` with 0 rows on a
+    later day without a recording; the label-free settings add nothing there, ``prequential``
+    still learns the day's stream, and a memory window is refused up front."""
+    from deltacl.scenarios.days import SETTINGS
+
+    CountingRLSC.calls = []
+    study(tmp_path, {"first": 2, "later": [0]}, learner=lambda: CountingRLSC(lam=0.1), orders="chronological", settings=list(SETTINGS))
+    rows = read_rows(tmp_path / "results.csv")
+    assert {r["setting"] for r in rows} == set(SETTINGS)
+    assert all(n > 0 for n in CountingRLSC.calls)  # update never saw an empty block
+    assert {r["pseudo_labelled"] for r in rows if r["setting"] == "self_training"} == {"0"}
+    import json
+
+    (timings,) = (tmp_path / "timings").glob("*prequential*.json")
+    assert json.loads(timings.read_text())["learned_windows"] > 0  # the days without a recording still learn their stream
+    with pytest.raises(ConfigError, match="scenario.memory_days"):
+        DaysScenario({"first": 2, "later": [0]}, memory_days=2)
