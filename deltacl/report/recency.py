@@ -36,6 +36,8 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
+from deltacl.scenarios.memory import WINDOWED
+
 import numpy as np
 
 #: the metrics of a stream, in the table's and the figure's order, with their labels
@@ -82,7 +84,7 @@ def stream_metrics(columns: dict[str, list]) -> dict[Cell, list[dict[str, float]
 def axes_of(cells: dict[Cell, list]) -> dict[str, dict[tuple[str, str], dict[float, list]]]:
     """The axes with more than one value: ``{"forgetting" | "memory_days": {(learner, setting): {value: streams}}}``."""
     betas = {beta for _, _, beta, days in cells if days == 0}
-    windows = {days for _, _, beta, days in cells if beta == 1.0}
+    windows = {days for _, setting, beta, days in cells if beta == 1.0 and setting in WINDOWED}  # one run's batch rows (0) do not make an axis
     out: dict[str, dict] = {}
     if len(betas) > 1:
         out["forgetting"] = _slice(cells, lambda beta, days: days == 0, lambda beta, days: beta)
