@@ -12,7 +12,9 @@ Reads the per-window curves every run folder wrote (``prequential/<unit>.csv``, 
 * ``prequential.md`` / ``.csv``: mean prequential balanced accuracy per later day position
   (the rows' ``R[j, j]``, mean over streams and test repetitions) for each learner, fraction and
   delay, against ``incremental`` at the same positions, and the next day's accuracy before its
-  calibration (``R[j-1, j]``: what the within-day learning carried into the next day).
+  calibration (``R[j-1, j]``: what the within-day learning carried into the next day); then the
+  same per stream, mean ± std over the streams (:func:`order_statistics`), with the learner-free
+  "last label" reference (:func:`last_label_accuracy`: consecutive windows share their label).
 
 Example:
     >>> moving_mean(np.array([1, 0, 1, 1]), 2).tolist()
@@ -96,12 +98,77 @@ def per_position(rows: list[dict], lag: int = 0) -> dict[tuple, dict[int, float]
     return {k: {p: float(np.mean(v)) for p, v in sorted(d.items())} for k, d in cells.items()}
 
 
+def order_statistics(rows: list[dict], lag: int = 0) -> dict[tuple, tuple[float, float, int]]:
+    """``(learner, setting, fraction, delay) -> (mean, std, orders)`` over the streams (subject,
+    order) of each stream's later-day accuracy: per stream the mean over its later day positions
+    of each day's mean over its test repetitions (so a day with more repetitions does not weigh
+    more), rows as in :func:`per_position` (``lag`` 0: ``R[j, j]``; 1: ``R[j-1, j]``).
+
+    >>> rows = [dict(learner="rlsc", setting="prequential", label_fraction=1.0, label_delay=0, subject="S", order=o,
+    ...              step=p, day_position=p, accuracy=a) for o, p, a in [("0-1-2", 1, 1.0), ("0-1-2", 2, 0.5), ("0-1-2", 2, 0.5), ("1-0-2", 1, 0.5), ("1-0-2", 2, 0.5)]]
+    >>> order_statistics(rows)[("rlsc", "prequential", 1.0, 0)]
+    (0.625, 0.125, 2)
+    """
+    cells: dict[tuple, dict[tuple, dict[int, list[float]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in rows:
+        if r["setting"] in ("incremental", "prequential") and r["day_position"] >= 1 and r["step"] == r["day_position"] - lag:
+            key = (r["learner"], r["setting"], float(r.get("label_fraction") or 0.0), int(r.get("label_delay") or 0))
+            cells[key][(r["subject"], r["order"])][r["day_position"]].append(r["accuracy"])
+    out = {}
+    for key, streams in cells.items():
+        values = np.array([np.mean([np.mean(v) for v in by_pos.values()]) for by_pos in streams.values()])
+        out[key] = (float(values.mean()), float(values.std()), int(values.size))
+    return out
+
+
+def last_label_accuracy(labels: np.ndarray, labelled: np.ndarray, delay: int) -> float:
+    """Plain accuracy of the learner-free reference on one streamed day: predict each window's
+    label as the label of the newest window whose label has arrived (window ``j``'s label arrives
+    after window ``j + delay`` is predicted; none yet: wrong). Windows in recording order share
+    their label with their neighbours, so this is what "following the corrections" alone scores.
+
+    >>> last_label_accuracy(np.array([0, 0, 0, 1, 1, 1]), np.ones(6, bool), 0)  # wrong at the start and at the switch
+    0.6666666666666666
+    >>> last_label_accuracy(np.array([0, 0, 0, 0, 1, 1, 1, 1]), np.ones(8, bool), 2)  # window 3 knows window 0's label, 7 knows 4's
+    0.25
+    """
+    n = int(labels.size)
+    arrived = np.flatnonzero(labelled)  # window j's label is known from window j + delay + 1 on
+    newest = np.full(n, -1)
+    known_from = arrived + int(delay) + 1
+    keep = known_from < n
+    newest[known_from[keep]] = arrived[keep]
+    newest = np.maximum.accumulate(newest)
+    guess = np.where(newest >= 0, labels[np.maximum(newest, 0)], -1)
+    return float((guess == labels).mean())
+
+
+def last_label_references(runs: list[Path]) -> dict[tuple[float, int], float]:
+    """``(fraction, delay) -> `` the mean over the streamed later days (each subject and day once:
+    the labels and the labelled draw depend on the day only) of :func:`last_label_accuracy`."""
+    days: dict[tuple[float, int], dict[tuple[str, int], float]] = defaultdict(dict)
+    for run in runs:
+        for path in sorted((Path(run) / "prequential").glob("*.csv")):
+            streams: dict[tuple, list[tuple[int, int]]] = defaultdict(list)
+            with open(path, encoding="utf-8", newline="") as f:
+                for row in csv.DictReader(f):
+                    if int(row["step"]) >= 1:
+                        key = (float(row["label_fraction"]), int(row["label_delay"]), row["subject"], int(row["day"]), row["learner"], row["prefix"])
+                        streams[key].append((int(row["label"]), int(row["labelled"])))
+            for (fraction, delay, subject, day, _, _), windows in streams.items():
+                if (subject, day) not in days[(fraction, delay)]:
+                    values = np.array(windows)
+                    days[(fraction, delay)][(subject, day)] = last_label_accuracy(values[:, 0], values[:, 1].astype(bool), delay)
+    return {key: float(np.mean(list(by_day.values()))) for key, by_day in days.items()}
+
+
 def table_rows(rows: list[dict]) -> list[dict]:
     """One row per (learner, fraction, delay) of ``prequential``: the mean accuracy per later
     day position, their mean, and ``incremental``'s (and the difference) at the same positions;
     ``next_day``: the mean ``R[j-1, j]`` (the model after day ``j-1``, within-day learning
     included, on day ``j`` before its calibration), and ``incremental``'s."""
     means, ahead = per_position(rows), per_position(rows, lag=1)
+    over_orders, ahead_orders = order_statistics(rows), order_statistics(rows, lag=1)
     out = []
     for (learner, setting, fraction, delay), by_pos in sorted(means.items()):
         if setting != "prequential":
@@ -116,6 +183,14 @@ def table_rows(rows: list[dict]) -> list[dict]:
         theirs = next((v for (l, s, _, _), v in ahead.items() if l == learner and s == "incremental"), {})
         row["next_day"] = float(np.mean(list(mine.values()))) if mine else float("nan")
         row["next_day_incremental"] = float(np.mean(list(theirs.values()))) if theirs else float("nan")
+        incremental_key = next((k for k in over_orders if k[0] == learner and k[1] == "incremental"), None)
+        for name, stats, key in (("orders", over_orders, (learner, setting, fraction, delay)), ("orders_incremental", over_orders, incremental_key),
+                                 ("next_day_orders", ahead_orders, (learner, setting, fraction, delay)),
+                                 ("next_day_orders_incremental", ahead_orders, incremental_key and (learner, "incremental", *incremental_key[2:]))):
+            mean, std, n = stats.get(key, (float("nan"), float("nan"), 0)) if key else (float("nan"), float("nan"), 0)
+            row[f"{name}_mean"], row[f"{name}_std"] = mean, std
+            if name == "orders":
+                row["orders"] = n
         out.append(row)
     return out
 
@@ -165,7 +240,11 @@ def write_prequential(results, out: Path) -> list[Path]:
     table = table_rows(rows)
     if table:
         positions = sorted({k for t in table for k in t if k.startswith("day_position_")}, key=lambda k: int(k.rsplit("_", 1)[1]))
-        fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference", "next_day", "next_day_incremental"]
+        references = last_label_references(results.runs)
+        for t in table:
+            t["last_label"] = references.get((t["fraction"], t["delay"]), float("nan"))
+        stats = [f"{n}_{m}" for n in ("orders", "orders_incremental", "next_day_orders", "next_day_orders_incremental") for m in ("mean", "std")]
+        fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference", "next_day", "next_day_incremental", "orders", *stats, "last_label"]
         path = out / f"{NAME}.csv"
         with open(path, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields, restval="")
@@ -178,8 +257,19 @@ def write_prequential(results, out: Path) -> list[Path]:
             + f" | {t['later_days']:.3f} | {t['incremental']:.3f} | {t['difference']:+.3f} | {t['next_day']:.3f} | {t['next_day_incremental']:.3f} |"
             for t in table
         ]
+        orders_header = "| learner | fraction | delay | later days, mean ± std over orders | incremental | next day before calibration | incremental | last label | orders |"
+        order_lines = [
+            f"| {t['learner']} | {t['fraction']:g} | {t['delay']} | {t['orders_mean']:.3f} ± {t['orders_std']:.3f} | {t['orders_incremental_mean']:.3f} ± {t['orders_incremental_std']:.3f}"
+            f" | {t['next_day_orders_mean']:.3f} ± {t['next_day_orders_std']:.3f} | {t['next_day_orders_incremental_mean']:.3f} ± {t['next_day_orders_incremental_std']:.3f} | {t['last_label']:.3f} | {t['orders']} |"
+            for t in table
+        ]
         path = out / f"{NAME}.md"
-        path.write_text("\n".join([header, "|" + " --- |" * (header.count("|") - 1), *lines]) + "\n")
+        path.write_text("\n".join([
+            "Pooled over the streams per day position (mean of every test repetition at that position):", "", header, "|" + " --- |" * (header.count("|") - 1), *lines, "",
+            "Per stream (subject x order: the mean over its later days of each day's mean over its test repetitions), mean ± std over the streams;"
+            " last label: the learner-free reference (predict the newest arrived label, plain accuracy, mean over the streamed later days):", "",
+            orders_header, "|" + " --- |" * (orders_header.count("|") - 1), *order_lines,
+        ]) + "\n")
         written.append(path)
     curves = read_curves(results.runs)
     reference = {l: by_pos for (l, s, _, _), by_pos in per_position(rows).items() if s == "incremental"}

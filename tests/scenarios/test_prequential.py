@@ -215,3 +215,19 @@ def test_a_folder_written_before_the_prequential_key_resumes(tmp_path):
     (new / "results.csv").write_text("x\n")
     with pytest.raises(RunFolderError, match=r"scenario\.prequential\.delay: 0 -> 20"):
         check_fingerprint(new, {**old, "scenario": {**old["scenario"], "prequential": {"delay": 20}}})
+
+
+def test_the_last_label_reference_equals_a_plain_loop():
+    from deltacl.report.prequential import last_label_accuracy
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n, delay = int(rng.integers(1, 60)), int(rng.integers(0, 8))
+        labels, labelled = np.repeat(rng.integers(0, 4, 12), 5)[:n], rng.random(n) < rng.random()
+        correct, last = 0, -1
+        for i in range(n):  # written separately: before window i, the labels of windows j <= i - delay - 1 have arrived
+            j = i - delay - 1
+            if j >= 0 and labelled[j]:
+                last = labels[j]
+            correct += int(last == labels[i])
+        assert last_label_accuracy(labels, labelled, delay) == correct / n
