@@ -176,6 +176,16 @@ def recency_figure(axes: dict, title: str = ""):
     return fig
 
 
+def palette_png(data: bytes, colors: int = 128) -> bytes:
+    """A PNG re-encoded with a ``colors``-entry palette (the figure's few line colours survive;
+    a third of the RGBA file's size, e.g. 170 -> 53 KB for three learners)."""
+    from PIL import Image
+
+    out = io.BytesIO()
+    Image.open(io.BytesIO(data)).convert("RGB").quantize(colors, method=Image.Quantize.MEDIANCUT).save(out, format="PNG", optimize=True)
+    return out.getvalue()
+
+
 def write_recency(columns: dict[str, list], out: Path, title: str = "") -> list[Path]:
     """``recency.png``, ``recency.csv``, ``recency.md`` when an axis varies; ``[]`` otherwise."""
     if not columns or "hyperparameters" not in columns:
@@ -186,8 +196,8 @@ def write_recency(columns: dict[str, list], out: Path, title: str = "") -> list[
     rows = summary_rows(axes)
     png = out / "recency.png"
     buffer = io.BytesIO()
-    recency_figure(axes, title).savefig(buffer, format="png", dpi=100, pil_kwargs={"optimize": True})
-    png.write_bytes(buffer.getvalue())
+    recency_figure(axes, title).savefig(buffer, format="png", dpi=100)
+    png.write_bytes(palette_png(buffer.getvalue()))
     table = out / "recency.csv"
     with open(table, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
