@@ -212,8 +212,7 @@ class RLSC(Learner):
             raise ValueError(f"{type(self).__name__}.forget: {x.shape[0]} windows, but the model holds {self.n_seen}")
         weight = self.forgetting ** int(age)
         phi = self.transform(x)
-        self.factor  # fold samples deferred by learn_one (so the kept Gram is current)
-        self._deferred.remove_block(phi, weight)  # raises, state unchanged, on a failed downdate
+        self._deferred.remove_block(phi, weight)  # the current Gram (deferred samples included); raises, state unchanged, on a failed downdate
         self.targets = downdate_targets(self.targets, phi, one_hot(y, self.classes), weight)
         self.weights = solve(self.factor, self.targets)
         self.n_seen -= int(x.shape[0])

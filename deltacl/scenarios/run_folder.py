@@ -60,10 +60,6 @@ from deltacl.errors import DeltaclError
 #: done without them.
 RUN_ONLY_KEYS = ("progress", "logger", "export", "hydra", "threads", "cache")
 RUN_ONLY_SUBKEYS = (("selection", "threads"),)
-#: config keys added after run folders were written, that cannot have changed the results of a
-#: folder whose fingerprint lacks them (``scenario.prequential``: only the prequential setting,
-#: new with the key, reads it): compared only where the stored fingerprint has them
-ADDED_KEYS = ("scenario.prequential",)
 #: Version of the run folder's layout (part file names, fingerprint contents). A folder of
 #: another version is refused like one of other settings. 2: percent-escaped subject ids in
 #: part names (version 1, before the fingerprint existed, mapped ``P 1`` and ``P_1`` to one name).

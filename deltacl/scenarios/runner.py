@@ -2,8 +2,8 @@
 
 Writes into the run folder: ``parts/`` and ``results.csv`` (tidy rows, see
 :mod:`deltacl.scenarios.store`), ``prequential/`` (per-window curves of that setting,
-:mod:`deltacl.scenarios.prequential`), ``summary.json``, ``checkpoints/`` (final model of each
-stream, plain tensors), and TensorBoard events. Units already in ``parts/`` are skipped, so
+:mod:`deltacl.scenarios.prequential`), ``summary.json``, ``checkpoints/`` (per unit, the final
+model of its first order, plain tensors), and TensorBoard events. Units already in ``parts/`` are skipped, so
 re-running the same command in the same folder resumes an interrupted run.
 
 Its components come built and checked from :func:`deltacl.scenarios.study.build_study`

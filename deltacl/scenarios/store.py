@@ -244,8 +244,12 @@ def rows_to_csv(rows: Iterable[ResultRow | dict[str, str]]) -> str:
     return buf.getvalue()
 
 
-#: Columns that hold integers, and columns that must not be empty.
-INT_COLUMNS = ("step", "trained_day", "day", "day_position", "test_repetition", "n_windows", "n_classes", "seed", "later_repetitions", "pseudo_labelled", "memory_days", "label_delay")
+#: Columns that hold integers, columns that hold finite numbers (``pseudo_label_accuracy`` is NaN
+#: when no window was added: :func:`_check_pseudo_labels`), those of them that are fractions in
+#: [0, 1], and columns that must not be empty.
+INT_COLUMNS = tuple(f.name for f in fields(ResultRow) if f.type == "int")
+FLOAT_COLUMNS = tuple(f.name for f in fields(ResultRow) if f.type == "float" and f.name != "pseudo_label_accuracy")
+FRACTION_COLUMNS = ("accuracy", "label_fraction")
 TEXT_COLUMNS = ("subject", "order", "setting", "learner", "update_rule", "norm_source", "filter_mode")
 
 
@@ -288,16 +292,15 @@ def check_rows(path: Path, unit: str | None = None) -> list[dict[str, str]]:
                 int(row[name])
             except ValueError:
                 raise DataFormatError(path, f"line {line}: {name}", "an integer", repr(row[name])) from None
-        try:
-            accuracy = float(row["accuracy"])
-        except ValueError:
-            raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", repr(row["accuracy"])) from None
-        if not (math.isfinite(accuracy) and 0.0 <= accuracy <= 1.0):
-            raise DataFormatError(path, f"line {line}: accuracy", "a number in [0, 1]", row["accuracy"])
+        for name in FLOAT_COLUMNS:
+            try:
+                value = float(row[name])
+            except ValueError:
+                value = math.nan
+            fraction = name in FRACTION_COLUMNS
+            if not math.isfinite(value) or (fraction and not 0.0 <= value <= 1.0):
+                raise DataFormatError(path, f"line {line}: {name}", "a number in [0, 1]" if fraction else "a finite number", repr(row[name]))
         _check_pseudo_labels(path, line, row)
-        fraction = row["label_fraction"]
-        if not (_is_float(fraction) and 0.0 <= float(fraction) <= 1.0):
-            raise DataFormatError(path, f"line {line}: label_fraction", "a number in [0, 1]", repr(fraction))
         try:
             params = json.loads(row["hyperparameters"])
         except ValueError:
@@ -322,13 +325,6 @@ def _check_pseudo_labels(path: Path, line: int, row: dict[str, str]) -> None:
         raise DataFormatError(path, f"line {line}: pseudo_label_accuracy", "a number in [0, 1] (NaN when no window was pseudo-labelled)", repr(text))
     if not text:  # empty reads as NaN: written back as such
         row["pseudo_label_accuracy"] = "nan"
-
-
-def _is_float(text: str) -> bool:
-    try:
-        return math.isfinite(float(text))
-    except ValueError:
-        return False
 
 
 def _units_of(row: dict[str, str]) -> tuple[str, ...]:

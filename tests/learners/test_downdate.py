@@ -133,3 +133,21 @@ def test_check_learner_runs_the_forget_check_where_it_applies():
     check_forget_undoes_update(RLSC)
     with pytest.raises(NotImplementedError):
         KNN(**KNN.test_params).forget(torch.zeros(1, 2), torch.zeros(1, dtype=torch.int64))
+
+
+def test_forget_after_learn_one_equals_batch_and_a_refusal_leaves_the_pending_samples():
+    """Samples ``learn_one`` deferred (not yet folded) are part of what ``forget`` downdates; a
+    refused ``forget`` leaves the model with them still pending, bit for bit."""
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(80, 5, generator=g, dtype=F64)
+    y = torch.arange(80) % 3
+    model = RLSC(lam=0.1).fit(x[:40], y[:40])
+    for i in range(40, 50):
+        model.learn_one(x[i], int(y[i]))
+    assert model._deferred.count == 10  # pending, not folded
+    with pytest.raises(FloatingPointError):
+        model.forget(x[50:], y[50:])  # never added
+    assert model._deferred.count == 10
+    model.forget(x[:40], y[:40])
+    reference = RLSC(lam=0.1).fit(x[40:50], y[40:50])
+    assert float((model.weights - reference.weights).abs().max()) <= 1e-8

@@ -55,3 +55,19 @@ def test_a_row_in_the_wrong_part_is_refused(tmp_path):
     path.write_text(OLD_RESULTS)
     with pytest.raises(DataFormatError, match="a row of the unit"):
         check_rows(path, path.name)
+
+
+@pytest.mark.parametrize("column, text", [("window_ms", "abc"), ("hop_ms", "inf"), ("accuracy", "1.5"), ("accuracy", "nan")])
+def test_a_bad_number_is_refused_naming_its_column(tmp_path, column, text):
+    import csv
+    import io
+
+    header, first, _ = OLD_RESULTS.splitlines()
+    values = next(csv.reader([first]))
+    values[header.split(",").index(column)] = text
+    path = tmp_path / "results.csv"
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(values)
+    path.write_text(header + "\n" + buf.getvalue())
+    with pytest.raises(DataFormatError, match=f"line 2: {column}"):
+        check_rows(path)
