@@ -11,7 +11,6 @@ only with ``--selection-figures`` (hundreds of figures on a large sweep).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 import time
@@ -24,6 +23,7 @@ from deltacl.errors import DataFormatError, DeltaclError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.report import adaptation, figures
 from deltacl.report.budget import write_budget_report
+from deltacl.report.files import write_csv, write_markdown
 from deltacl.report.prequential import write_prequential
 from deltacl.report.render import FigureJob, PngImages, pool_size, render_all
 from deltacl.report.recency import write_recency
@@ -195,20 +195,6 @@ def hyperparameter_table(runs: list[Path]) -> list[dict]:
         {"learner": l, "subject": s, "parameter": p, "median": float(np.median(v)), "min": float(np.min(v)), "max": float(np.max(v)), "n_first_days": len(v)}
         for (l, s, p), v in sorted(chosen.items())
     ]
-
-
-def write_csv(path: Path, rows: list[dict], fields: list[str] | None = None) -> Path:
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields or list(rows[0]), restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
-
-
-def write_markdown(path: Path, header: str, lines: list[str]) -> Path:
-    columns = header.count("|") - 1
-    path.write_text("\n".join([header, "|" + " --- |" * columns, *lines]) + "\n")
-    return path
 
 
 def write_tables(results, out: Path) -> list[Path]:

@@ -36,9 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
+from deltacl.scenarios.adaptation import LABEL_FREE  # the settings that never see a later day's labels
+
 #: the settings of the study, in the report's order (lower bound -> upper bound)
 STUDY_SETTINGS = ("batch", "renormalize", "self_training", "incremental")
-LABEL_FREE = ("renormalize", "self_training")
 
 
 def holds_study(settings: list[str]) -> bool:
@@ -181,7 +182,7 @@ def write_adaptation_report(per_day: list[dict], out: Path, title: str = "") -> 
     """The study's tables and figure (``adaptation.png``, dpi 100) in ``out``; returns the files."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from deltacl.report.__main__ import write_csv, write_markdown
+    from deltacl.report.files import write_csv, write_markdown
 
     written = []
     later = later_day_rows(per_day)

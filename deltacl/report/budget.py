@@ -112,7 +112,7 @@ def budget_figure(table: list[dict], title: str = ""):
 def write_budget_report(results, out: Path) -> list[Path]:
     """``budget.png``, ``budget.md`` and ``budget.csv`` in ``out`` when the rows hold more than
     one later budget (else nothing); returns the files written."""
-    from deltacl.report.__main__ import write_csv, write_markdown
+    from deltacl.report.files import write_csv, write_markdown
 
     per_day = results.per_day_rows()
     if len(later_budgets(per_day)) < 2:

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deltacl.report.files import write_csv
+
 #: the figure's and the tables' file stem under the report folder
 NAME = "prequential"
 DPI = 100
@@ -233,9 +235,9 @@ def prequential_figure(curves: dict, reference: dict, window: int):
 
 def write_prequential(results, out: Path) -> list[Path]:
     """Figure and tables when the rows hold the ``prequential`` setting; the files written."""
-    rows = [r for r in results.rows if r["setting"] in ("incremental", "prequential") and r["step"] in (r["day_position"], r["day_position"] - 1)]
-    if not any(r["setting"] == "prequential" for r in rows):
+    if "prequential" not in results.settings():
         return []
+    rows = [r for r in results.rows if r["setting"] in ("incremental", "prequential") and r["step"] in (r["day_position"], r["day_position"] - 1)]
     written = []
     table = table_rows(rows)
     if table:
@@ -245,12 +247,7 @@ def write_prequential(results, out: Path) -> list[Path]:
             t["last_label"] = references.get((t["fraction"], t["delay"]), float("nan"))
         stats = [f"{n}_{m}" for n in ("orders", "orders_incremental", "next_day_orders", "next_day_orders_incremental") for m in ("mean", "std")]
         fields = ["learner", "fraction", "delay", *positions, "later_days", "incremental", "difference", "next_day", "next_day_incremental", "orders", *stats, "last_label"]
-        path = out / f"{NAME}.csv"
-        with open(path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=fields, restval="")
-            writer.writeheader()
-            writer.writerows(table)
-        written.append(path)
+        written.append(write_csv(out / f"{NAME}.csv", table, fields))
         header = "| learner | fraction | delay | " + " | ".join(f"day {int(p.rsplit('_', 1)[1]) + 1}" for p in positions) + " | later days | incremental | prequential - incremental | next day before calibration: prequential | incremental |"
         lines = [
             f"| {t['learner']} | {t['fraction']:g} | {t['delay']} | " + " | ".join(f"{t[p]:.3f}" if p in t else "" for p in positions)
@@ -273,7 +270,7 @@ def write_prequential(results, out: Path) -> list[Path]:
         written.append(path)
     curves = read_curves(results.runs)
     reference = {l: by_pos for (l, s, _, _), by_pos in per_position(rows).items() if s == "incremental"}
-    fig = prequential_figure(curves, {l: {p: v for p, v in d.items()} for l, d in reference.items()}, smoothing_of(results.runs)) if curves else None
+    fig = prequential_figure(curves, reference, smoothing_of(results.runs)) if curves else None
     if fig is not None:
         path = out / f"{NAME}.png"
         fig.savefig(path, format="png", dpi=DPI, pil_kwargs={"optimize": True})

@@ -30,12 +30,12 @@ Example:
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 from collections import defaultdict
 from pathlib import Path
 
+from deltacl.report.files import write_csv, write_markdown
 from deltacl.scenarios.memory import WINDOWED
 
 import numpy as np
@@ -198,18 +198,12 @@ def write_recency(columns: dict[str, list], out: Path, title: str = "") -> list[
     buffer = io.BytesIO()
     recency_figure(axes, title).savefig(buffer, format="png", dpi=100)
     png.write_bytes(palette_png(buffer.getvalue()))
-    table = out / "recency.csv"
-    with open(table, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    lines = ["| axis | learner | setting | value | later-day acc | final ACC | final BWT | streams |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [
+    table = write_csv(out / "recency.csv", rows)
+    lines = [
         f"| {r['axis']} | {r['learner']} | {r['setting']} | {r['value']} | "
         + " | ".join(f"{r[f'{k}_mean']:.3f} ± {r[f'{k}_std']:.3f}" for k in METRICS)
         + f" | {r['streams']} |"
         for r in rows
     ]
-    markdown = out / "recency.md"
-    markdown.write_text("\n".join(lines) + "\n")
+    markdown = write_markdown(out / "recency.md", "| axis | learner | setting | value | later-day acc | final ACC | final BWT | streams |", lines)
     return [png, table, markdown]
