@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -47,7 +46,7 @@ def feature_seconds(sweep_dir: Path) -> dict[str, float]:
 
 
 def run(repeats: int | None = None, quick: bool = False, n_subjects: int | None = None) -> bool:
-    from bench.e2e import load_line
+    from bench.e2e import load_line, timed
     from deltacl.data.synthetic import SyntheticDelta
 
     n_subjects = n_subjects or (2 if quick else 25)
@@ -61,11 +60,7 @@ def run(repeats: int | None = None, quick: bool = False, n_subjects: int | None 
         tmp = Path(tmp)
         for phase in ("cold", "warm"):
             sweep_dir = tmp / phase
-            start = time.perf_counter()
-            proc = subprocess.run(command(sweep_dir, tmp / "features", n_subjects), env=env, capture_output=True, text=True)
-            wall = time.perf_counter() - start
-            if proc.returncode != 0:
-                raise RuntimeError(f"sweep failed ({proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+            wall, _ = timed(command(sweep_dir, tmp / "features", n_subjects), env)
             totals = feature_seconds(sweep_dir)
             rows.append((phase, wall, totals))
     print(f"\nsweep: {len(LEARNERS)} learners x {n_subjects} subjects x {N_DAYS} days, orders=all, selection=fast, {WORKERS} workers, OMP_NUM_THREADS={env['OMP_NUM_THREADS']}")

@@ -16,25 +16,16 @@ from __future__ import annotations
 
 import time
 
-class one_thread:
-    """Run torch on one intra-op thread inside the block (restored after).
+def one_thread():
+    """Run torch on one intra-op thread inside the block (restored after): :func:`deltacl.threads.torch_threads`.
 
     ``learn_one`` is made of small BLAS-2 calls: on a loaded 2-core machine two intra-op
     threads made it ~50x slower (7.6 ms instead of 77 us per update at M = 100), so the timed
     numerics run single-threaded.
     """
+    from deltacl.threads import torch_threads
 
-    def __enter__(self):
-        import torch
-
-        self.saved = torch.get_num_threads()
-        torch.set_num_threads(1)
-        return self
-
-    def __exit__(self, *exc):
-        import torch
-
-        torch.set_num_threads(self.saved)
+    return torch_threads(1)
 
 
 def stream_data(n: int, d: int = 64, n_classes: int = 7, seed: int = 0):
