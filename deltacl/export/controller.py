@@ -389,7 +389,7 @@ class Controller(nn.Module):
         """
         check_windows("Controller.update", features, self.n_channels, self.fault_limit)
         check_labels(labels, features.size(0), self.n_labels)
-        self._fold_in("Controller.update", features.double(), labels.to(torch.int64))
+        self._fold_in("Controller.update", self._model_features64(features.double()), labels.to(torch.int64))
 
     @torch.jit.export
     def pseudo_labels(self, features: torch.Tensor, threshold: float, class_cap: float) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -402,12 +402,18 @@ class Controller(nn.Module):
         most ``ceil(class_cap * n / c)`` per class); positions are mapped to labels. Changes
         nothing.
         """
+        index, labels, _ = self._select(features, threshold, class_cap)
+        return index, labels
+
+    def _select(self, features: torch.Tensor, threshold: float, class_cap: float) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`pseudo_labels` and the model features ``z (n, m)`` of every window (float64), so
+        that :meth:`self_train` maps the day once."""
         check_windows("Controller.self_train", features, self.n_channels, self.fault_limit)
         check_selection("Controller.self_train", threshold, class_cap)
         trained = torch.nonzero(self.seen).flatten()
-        scores = self._model_features64(features.double()) @ self.weights64.index_select(1, trained)
-        index, positions = select_confident(scores, threshold, class_cap)
-        return index, trained[positions]
+        z = self._model_features64(features.double())
+        index, positions = select_confident(z @ self.weights64.index_select(1, trained), threshold, class_cap)
+        return index, trained[positions], z
 
     @torch.jit.export
     def self_train(self, features: torch.Tensor, threshold: float, class_cap: float) -> int:
@@ -433,17 +439,16 @@ class Controller(nn.Module):
             >>> c.self_train(x, 0.5, 1.0), c.self_train(x, 100.0, 1.0)  # windows added; none above 100
             (3, 0)
         """
-        index, labels = self.pseudo_labels(features, threshold, class_cap)
+        index, labels, z = self._select(features, threshold, class_cap)
         if index.numel() == 0:
             return 0
-        self._fold_in("Controller.self_train", features.double().index_select(0, index), labels)
+        self._fold_in("Controller.self_train", z.index_select(0, index), labels)
         return int(index.numel())
 
-    def _fold_in(self, where: str, features: torch.Tensor, labels: torch.Tensor) -> None:
-        """The exact update with checked float64 windows ``(k, channels)`` and int64 labels ``(k,)``:
-        ``A <- beta A + Phi^T Phi``, ``b <- beta b + Phi^T Y``, ``W = A^{-1} b``; computed in
-        full before any state changes."""
-        z = self._model_features64(features)
+    def _fold_in(self, where: str, z: torch.Tensor, labels: torch.Tensor) -> None:
+        """The exact update with the model features ``z (k, m)`` (float64, of checked windows) and
+        int64 labels ``(k,)``: ``A <- beta A + Phi^T Phi``, ``b <- beta b + Phi^T Y``,
+        ``W = A^{-1} b``; computed in full before any state changes."""
         _, factor, ok = refactor(self.factor.t() @ self.factor, z, self.forgetting)
         if not bool(ok):
             raise RuntimeError(
