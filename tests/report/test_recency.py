@@ -64,3 +64,17 @@ def test_a_learner_not_swept_along_an_axis_is_left_out():
     axes = axes_of(cells)
     assert set(axes["forgetting"]) == {("rlsc", "incremental")}
     assert set(axes["memory_days"]) == {("lda", "incremental")}
+
+
+def test_one_memory_days_run_draws_no_axis(tmp_path):
+    """A single ``memory_days=1`` run holds 0 (batch, not windowed) and 1 (incremental): one
+    value among the windowed settings, so no memory_days axis (and nothing written)."""
+    def rows(setting, days):
+        return {"subject": ["S"] * 2, "order": ["0-1"] * 2, "setting": [setting] * 2, "learner": ["rlsc"] * 2, "step": [0, 1],
+                "day_position": [0, 1], "accuracy": [0.9, 0.8], "hyperparameters": ['{"forgetting": 1.0}'] * 2, "memory_days": [days] * 2}
+    batch, windowed = rows("batch", "0"), rows("incremental", "1")
+    one_run = {k: batch[k] + windowed[k] for k in batch}
+    assert axes_of(stream_metrics(one_run)) == {} and write_recency(one_run, tmp_path) == []
+    full = rows("incremental", "0")
+    two_runs = {k: one_run[k] + full[k] for k in batch}  # + a run keeping every day: an axis of 1 vs all
+    assert set(axes_of(stream_metrics(two_runs))) == {"memory_days"}
