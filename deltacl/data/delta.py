@@ -33,7 +33,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from deltacl.data.recording import Recording, choose_subjects
+from deltacl.data.recording import Recording, choose_subjects, first_non_finite
 from deltacl.errors import ConfigError, DataFormatError
 
 #: The seven DELTA classes, in label order.
@@ -136,7 +136,10 @@ class DeltaDataset:
     def load_file(self, path: Path, subject: str, day: int) -> Recording:
         matrix = read_delta_matrix(path, self.n_channels)
         labels, repetitions = derive_repetitions(matrix[:, -1], self.n_repetitions, len(self.class_names), path)
-        emg = torch.from_numpy(np.ascontiguousarray(matrix[:, :-1], dtype=np.float32))
+        if matrix.dtype == np.float32:  # a view: the label column stays behind it, no copy of the day
+            emg = torch.from_numpy(matrix[:, :-1])
+        else:
+            emg = torch.from_numpy(np.ascontiguousarray(matrix[:, :-1], dtype=np.float32))
         return Recording(
             subject=subject,
             day=day,
@@ -151,6 +154,8 @@ class DeltaDataset:
         )
 
 
+#: HDF5 element types read straight into a torch buffer (native byte order only).
+_TORCH_READABLE = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64}
 #: What h5py raises on a damaged file: it has no single error type (corrupt metadata gives
 #: OSError, RuntimeError, KeyError or ValueError; a corrupt size, MemoryError or OverflowError).
 H5_ERRORS: tuple[type[BaseException], ...] = (OSError, RuntimeError, KeyError, ValueError, TypeError, MemoryError, OverflowError)
@@ -177,6 +182,13 @@ def read_h5_dataset(path: Path, node, field: str) -> np.ndarray:
     if nbytes > size * (MAX_COMPRESSION if filtered else 1):
         raise DataFormatError(path, field, f"a dataset the file can hold ({size} bytes{', compressed' if filtered else ''})", f"shape {shape} of {nbytes} bytes (corrupt file?)")
     try:
+        if node.dtype in _TORCH_READABLE and len(shape) > 0:
+            # read into torch-allocated memory: numpy would ask for huge pages for a whole day
+            # (see deltacl.data.recording.FINITE_SCAN_ROWS: 200 ms of compaction per file here)
+            out = torch.empty(shape, dtype=_TORCH_READABLE[node.dtype]).numpy()
+            if out.size:
+                node.read_direct(out)
+            return out
         return np.asarray(node[()])
     except H5_ERRORS as exc:
         raise DataFormatError(path, field, "a readable dataset", f"corrupt data ({type(exc).__name__}: {exc})") from None
@@ -213,9 +225,9 @@ def read_delta_matrix(path: Path, n_channels: int) -> np.ndarray:
         raise DataFormatError(path, name, "real numeric values", matrix.dtype)
     if matrix.shape[0] == 0:
         raise DataFormatError(path, name, "at least one row", 0)
-    finite = np.isfinite(matrix)
-    if not finite.all():
-        row, col = np.argwhere(~finite)[0]
+    bad = first_non_finite(matrix)
+    if bad is not None:
+        row, col = bad
         what = "label column" if col == n_channels else f"EMG channel {col}"
         raise DataFormatError(path, name, "finite values (no NaN/Inf)", f"a non-finite value at row {row}, {what}")
     return matrix

@@ -16,6 +16,28 @@ import torch
 
 from deltacl.errors import DataFormatError
 
+#: Rows per step of :func:`first_non_finite`: its boolean scratch (rows x channels bytes)
+#: stays far below numpy's 4 MiB huge-page threshold. A whole-day mask (18 MB) is a fresh
+#: huge-page allocation, and on a machine whose transparent huge pages defragment on fault
+#: (``defrag=madvise``, a common default) each such fault can stall on memory compaction:
+#: 200 ms per DELTA day measured here, against 9 ms for the chunked scan.
+FINITE_SCAN_ROWS = 16384
+
+
+def first_non_finite(values: np.ndarray) -> tuple[int, ...] | None:
+    """The index of the first NaN or infinity of ``values: (n, ...)`` (row-major order), or ``None``.
+
+    Example:
+        >>> first_non_finite(np.array([[0.0, 1.0], [np.nan, 2.0]])), first_non_finite(np.zeros((3, 2)))
+        ((1, 0), None)
+    """
+    for start in range(0, values.shape[0], FINITE_SCAN_ROWS):
+        finite = np.isfinite(values[start : start + FINITE_SCAN_ROWS])
+        if not finite.all():
+            bad = np.argwhere(~finite)[0]
+            return (start + int(bad[0]), *(int(i) for i in bad[1:]))
+    return None
+
 #: Label of samples that belong to no class (e.g. transitions a loader trims away). They
 #: are kept so that filters run over continuous signal, but they yield no feature window.
 UNLABELED = -1
@@ -107,9 +129,9 @@ class Recording:
                 raise DataFormatError(src, name, f"shape ({n},), one value per EMG sample", tuple(values.shape))
             if values.dtype != torch.int64:
                 raise DataFormatError(src, name, "int64 values", values.dtype)
-        if not bool(torch.isfinite(self.emg).all()):
-            bad = torch.nonzero(~torch.isfinite(self.emg))[0].tolist()
-            raise DataFormatError(src, "emg", "finite samples (no NaN/Inf)", f"a non-finite value at (sample, channel) = {tuple(bad)}")
+        bad = _first_non_finite_sample(self.emg)
+        if bad is not None:
+            raise DataFormatError(src, "emg", "finite samples (no NaN/Inf)", f"a non-finite value at (sample, channel) = {bad}")
         if len(self.class_names) == 0:
             raise DataFormatError(src, "class_names", "at least one class name")
         lo, hi = int(self.labels.min()), int(self.labels.max())
@@ -159,6 +181,16 @@ class Recording:
         """Yield ``(segment, emg[start:stop])`` pairs."""
         for seg in self._segments:
             yield seg, self.emg[seg.start : seg.stop]
+
+
+def _first_non_finite_sample(emg: torch.Tensor) -> tuple[int, ...] | None:
+    """:func:`first_non_finite` of a tensor (numpy's scan when it can read the memory: torch's
+    ``isfinite(...).all()`` takes 12x longer on a day of float32)."""
+    if emg.device.type == "cpu" and emg.dtype in (torch.float16, torch.float32, torch.float64) and not emg.requires_grad:
+        return first_non_finite(emg.numpy())
+    if bool(torch.isfinite(emg).all()):
+        return None
+    return tuple(torch.nonzero(~torch.isfinite(emg))[0].tolist())
 
 
 def _find_segments(labels: torch.Tensor, repetitions: torch.Tensor, run_starts: tuple[int, ...]) -> list[Segment]:

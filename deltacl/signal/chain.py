@@ -21,6 +21,7 @@ Example:
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -239,33 +240,50 @@ class SignalChain:
 
     def filtered(self, recording: Recording) -> torch.Tensor:
         """``(n, channels)`` float64 EMG filtered run by run."""
+        out = torch.empty(recording.emg.shape, dtype=torch.float64)
+        runs = recording.runs()
+        for pieces, result in self._filtered_batches(recording):
+            for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
+                out[runs[i][0] : runs[i][1], c0:c1] = result[:, col : col + c1 - c0]
+        return out
+
+    def _filtered_batches(self, recording: Recording) -> Iterator[tuple[list[tuple[int, int, int]], torch.Tensor]]:
+        """Yield ``(pieces, y)``: ``y: (length, width)`` float64 is the filtered EMG of the
+        ``pieces`` ``(run index, first channel, end channel)`` side by side, runs of one length.
+
+        Runs of equal length are filtered together, at most :data:`BATCH_BYTES` of float64 at a
+        time (whole runs when they fit, else channel ranges of one run: every channel is filtered
+        on its own, so the grouping changes no value). Small batches keep the recursion in the
+        cache and let the allocator reuse the same memory for every batch; one batch of a whole
+        DELTA day (146 MB) faulted in fresh pages for every step, which made filtering twice as
+        slow (the operating system's page faults took more time than the arithmetic).
+        """
         filt = self.filter_for(recording.fs, recording.powerline)
         emg = recording.emg
-        out = torch.empty(emg.shape, dtype=torch.float64)
         by_length: dict[int, list[int]] = defaultdict(list)
         runs = recording.runs()
         for index, (start, stop) in enumerate(runs):
             by_length[stop - start].append(index)
         channels = recording.n_channels
         for length, indices in by_length.items():
-            # Runs of equal length are filtered together: (length, runs * channels).
-            batch = torch.cat([emg[runs[i][0] : runs[i][1]] for i in indices], dim=1).to(torch.float64)
-            if self.mode == "zero_phase":
-                if length <= filt.padlen:
-                    raise ConfigError(
-                        f"{KEY}.mode",
-                        f"runs longer than the zero-phase edge padding ({filt.padlen} samples) in {recording.source}",
-                        f"a run of {length} samples",
-                    )
-                result = filt.zero_phase(batch)
-            else:
-                result, _ = filt.causal(batch, filt.initial_state(batch[0]))
-            for j, i in enumerate(indices):
-                out[runs[i][0] : runs[i][1]] = result[:, j * channels : (j + 1) * channels]
-        return out
+            if self.mode == "zero_phase" and length <= filt.padlen:
+                raise ConfigError(
+                    f"{KEY}.mode",
+                    f"runs longer than the zero-phase edge padding ({filt.padlen} samples) in {recording.source}",
+                    f"a run of {length} samples",
+                )
+            width = max(1, BATCH_BYTES // (8 * (length + 2 * filt.padlen)))
+            for pieces in _batch_pieces(indices, channels, width):
+                batch = torch.empty(length, sum(c1 - c0 for _, c0, c1 in pieces), dtype=torch.float64)
+                for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
+                    batch[:, col : col + c1 - c0] = emg[runs[i][0] : runs[i][1], c0:c1]
+                if self.mode == "zero_phase":
+                    yield pieces, filt.zero_phase(batch)
+                else:
+                    yield pieces, filt.causal(batch, filt.initial_state(batch[0]))[0]
 
     def features(self, recording: Recording) -> WindowFeatures:
-        """RMS windows of every segment of ``recording``."""
+        """RMS windows of every segment of ``recording``, in segment order: ``(n_windows, channels)``."""
         window, hop = self.window_samples(recording.fs)
         rms = RMSWindows(window, hop)
         segments = recording.segments()
@@ -278,17 +296,48 @@ class SignalChain:
                 f"has {s.length} samples",
                 f"{self.window_ms} ms = {window} samples",
             )
-        filtered = self.filtered(recording)
-        feats, labels, reps = [], [], []
-        for seg in segments:
-            f = rms(filtered[seg.start : seg.stop])
-            feats.append(f)
-            count = n_windows(seg.length, window, hop)
-            labels.append(torch.full((count,), seg.label, dtype=torch.int64))
-            reps.append(torch.full((count,), seg.repetition, dtype=torch.int64))
-        return WindowFeatures(
-            torch.cat(feats), torch.cat(labels), torch.cat(reps), recording.subject, recording.day, recording.class_names, recording.source
-        )
+        runs = recording.runs()
+        counts = [n_windows(seg.length, window, hop) for seg in segments]
+        first_row = np.concatenate([[0], np.cumsum(counts)]).astype(int).tolist()
+        in_run: list[list[int]] = [[] for _ in runs]  # segments never straddle runs (Recording cuts them)
+        run_of = np.searchsorted(np.asarray([a for a, _ in runs]), [seg.start for seg in segments], side="right") - 1
+        for index, run in enumerate(run_of.tolist()):
+            in_run[run].append(index)
+        feats = torch.empty(first_row[-1], recording.n_channels, dtype=torch.float64)
+        for pieces, result in self._filtered_batches(recording):
+            for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
+                begin = runs[i][0]
+                for index in in_run[i]:
+                    seg = segments[index]
+                    piece = result[seg.start - begin : seg.stop - begin, col : col + c1 - c0]
+                    feats[first_row[index] : first_row[index + 1], c0:c1] = rms(piece)
+        labels = torch.repeat_interleave(torch.tensor([seg.label for seg in segments], dtype=torch.int64), torch.tensor(counts, dtype=torch.int64))
+        reps = torch.repeat_interleave(torch.tensor([seg.repetition for seg in segments], dtype=torch.int64), torch.tensor(counts, dtype=torch.int64))
+        return WindowFeatures(feats, labels, reps, recording.subject, recording.day, recording.class_names, recording.source)
+
+
+#: float64 bytes filtered at a time (:meth:`SignalChain._filtered_batches`). Measured on a
+#: DELTA day (70 runs of 4000 x 64, 2 cores): 1-16 MiB all within 5 % of each other and
+#: about 2x faster than one 146 MB batch; far below glibc's 32 MiB mmap threshold, so the
+#: freed batch is reused instead of returned to the system.
+BATCH_BYTES = 8 << 20
+
+
+def _batch_pieces(indices: list[int], channels: int, width: int) -> Iterator[list[tuple[int, int, int]]]:
+    """Groups of ``(run, c0, c1)`` pieces at most ``width`` columns wide (a whole run is one piece when it fits)."""
+    if width >= channels:
+        per_batch = width // channels
+        for k in range(0, len(indices), per_batch):
+            yield [(i, 0, channels) for i in indices[k : k + per_batch]]
+    else:
+        for i in indices:
+            for c0 in range(0, channels, width):
+                yield [(i, c0, min(channels, c0 + width))]
+
+
+def _piece_columns(pieces: list[tuple[int, int, int]]) -> list[int]:
+    """The first batch column of each piece."""
+    return np.concatenate([[0], np.cumsum([c1 - c0 for _, c0, c1 in pieces])[:-1]]).astype(int).tolist()
 
 
 def _finite_positive(name: str, value: object, expected: str) -> float:

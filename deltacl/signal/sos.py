@@ -133,51 +133,78 @@ class SOSFilter(nn.Module):
         """
         if x.dim() != 2:
             raise ValueError("SOSFilter.causal: expected x of shape (n, channels)")
-        dtype = x.dtype
         if state is None:
-            state = torch.zeros(self.state_size, x.shape[1], dtype=dtype)
+            state = torch.zeros(self.state_size, x.shape[1], dtype=x.dtype)
         assert state is not None
+        out = torch.empty_like(x)
+        return out, self._blocks(x, out, state, False)
+
+    def _blocks(self, x: torch.Tensor, out: torch.Tensor, state: torch.Tensor, backward: bool) -> torch.Tensor:
+        """Filter ``x: (n, channels)`` block by block into ``out`` (``x`` itself is allowed);
+        returns the final state.
+
+        ``backward``: time runs from the last sample to the first, as filtering the reversed
+        signal and reversing the result, without either reversal: the block maps are
+        conjugated by the reversal ``J`` instead (``J T J``, ``J O``, ``K J``; ``A^N`` stays),
+        and the blocks are taken from the end, so the short block is the first one.
+        (Batching every block's ``[T; K] x`` into one product measured 1.5x slower on a DELTA
+        day: the extra pass over memory costs more than the per-block dispatch saves.)
+        """
+        dtype = x.dtype
+        full = self.block
         toeplitz = self.toeplitz.to(dtype)
         observe = self.observe.to(dtype)
         inject = self.inject.to(dtype)
         powers = self.powers.to(dtype)
-        block_state = self.block_state.to(dtype)
-        block_input = self.block_input.to(dtype)
-        out = torch.empty_like(x)
+        if backward:
+            toeplitz = torch.flip(toeplitz, [0, 1])
+            observe = torch.flip(observe, [0])
+            inject = torch.flip(inject, [1])
+            block_state = torch.cat([observe, powers[full]])
+            block_input = torch.cat([toeplitz, inject])
+        else:
+            block_state = self.block_state.to(dtype)
+            block_input = self.block_input.to(dtype)
         n = x.shape[0]
-        full = self.block
-        start = 0
-        while start < n:
-            r = min(full, n - start)
+        done = 0
+        while done < n:
+            r = min(full, n - done)
+            start = n - done - r if backward else done
             xb = x[start : start + r]
             if r == full:  # as full_block: output and new state from two products
                 both = torch.addmm(torch.mm(block_state, state), block_input, xb)
                 out[start : start + r] = both[:full]
                 state = both[full:]
-            else:
-                out[start : start + r] = toeplitz[:r, :r] @ xb + observe[:r] @ state
-                state = powers[r] @ state + inject[:, full - r :] @ xb
-            start += r
-        return out, state
+            else:  # the reversed short block is the reversed corner of the forward maps
+                if backward:
+                    t, o, k = toeplitz[full - r :, full - r :], observe[full - r :], inject[:, :r]
+                else:
+                    t, o, k = toeplitz[:r, :r], observe[:r], inject[:, full - r :]
+                y = t @ xb + o @ state
+                state = powers[r] @ state + k @ xb
+                out[start : start + r] = y  # after xb's last use: out may be x
+            done += r
+        return state
 
     @torch.jit.export
     def zero_phase(self, x: torch.Tensor) -> torch.Tensor:
         """Forward-backward filtering, identical to ``scipy.signal.sosfiltfilt(sos, x, axis=0)``.
 
         Uses scipy's defaults: odd extension by ``padlen = 3 * ntaps`` samples and steady-state
-        initial conditions at both ends. ``x: (n, channels)`` with ``n > padlen``.
+        initial conditions at both ends. ``x: (n, channels)`` with ``n > padlen``. One
+        ``(n + 2 padlen, channels)`` buffer holds the extension and both passes (in place).
         """
         n = x.shape[0]
         pad = self.padlen
         if n <= pad:
             raise ValueError("SOSFilter.zero_phase: need more than padlen = 3 * ntaps samples per channel for the edge padding")
-        left = 2 * x[:1] - torch.flip(x[1 : pad + 1], [0])
-        right = 2 * x[-1:] - torch.flip(x[-pad - 1 : -1], [0])
-        ext = torch.cat([left, x, right])
-        y, _ = self.causal(ext, self.initial_state(ext[0]))
-        y = torch.flip(y, [0])
-        y, _ = self.causal(y, self.initial_state(y[0]))
-        return torch.flip(y, [0])[pad : pad + n]
+        ext = torch.empty(n + 2 * pad, x.shape[1], dtype=x.dtype)
+        ext[:pad] = 2 * x[:1] - torch.flip(x[1 : pad + 1], [0])
+        ext[pad : pad + n] = x
+        ext[pad + n :] = 2 * x[-1:] - torch.flip(x[-pad - 1 : -1], [0])
+        self._blocks(ext, ext, self.initial_state(ext[0]), False)
+        self._blocks(ext, ext, self.initial_state(ext[-1]), True)
+        return ext[pad : pad + n]
 
 
 def cascade(*filters_sos: np.ndarray) -> np.ndarray:

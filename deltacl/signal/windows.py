@@ -57,6 +57,11 @@ class RMSWindows(nn.Module):
         """``x: (n, channels)`` -> ``(n_windows, channels)``; ``n`` must be >= ``window``."""
         if not torch.jit.is_scripting():
             self._check_length(x)
+        if self.window % self.hop == 0:  # as the device: hop-block powers, then window sums (each sample squared once)
+            per_window = self.window // self.hop
+            blocks = (x.shape[0] - self.window) // self.hop + per_window
+            power = x[: blocks * self.hop].square().reshape(blocks, self.hop, x.shape[1]).sum(1)  # (blocks, channels)
+            return rms_of_power(power.unfold(0, per_window, 1).sum(-1), self.window)
         frames = x.unfold(0, self.window, self.hop)  # (n_windows, channels, window)
         return rms_of_power(frames.square().sum(dim=-1), self.window)
 
