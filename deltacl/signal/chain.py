@@ -241,22 +241,22 @@ class SignalChain:
     def filtered(self, recording: Recording) -> torch.Tensor:
         """``(n, channels)`` float64 EMG filtered run by run."""
         out = torch.empty(recording.emg.shape, dtype=torch.float64)
-        runs = recording.runs()
-        for pieces, result in self._filtered_batches(recording):
-            for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
-                out[runs[i][0] : runs[i][1], c0:c1] = result[:, col : col + c1 - c0]
+        runs, channels = recording.runs(), recording.n_channels
+        for batch_runs, result in self._filtered_batches(recording):
+            for j, i in enumerate(batch_runs):
+                out[runs[i][0] : runs[i][1]] = result[:, j * channels : (j + 1) * channels]
         return out
 
-    def _filtered_batches(self, recording: Recording) -> Iterator[tuple[list[tuple[int, int, int]], torch.Tensor]]:
-        """Yield ``(pieces, y)``: ``y: (length, width)`` float64 is the filtered EMG of the
-        ``pieces`` ``(run index, first channel, end channel)`` side by side, runs of one length.
+    def _filtered_batches(self, recording: Recording) -> Iterator[tuple[list[int], torch.Tensor]]:
+        """Yield ``(run indices, y)``: ``y: (length, runs * channels)`` float64 is the filtered
+        EMG of those runs (all of one length) side by side.
 
-        Runs of equal length are filtered together, at most :data:`BATCH_BYTES` of float64 at a
-        time (whole runs when they fit, else channel ranges of one run: every channel is filtered
-        on its own, so the grouping changes no value). Small batches keep the recursion in the
-        cache and let the allocator reuse the same memory for every batch; one batch of a whole
-        DELTA day (146 MB) faulted in fresh pages for every step, which made filtering twice as
-        slow (the operating system's page faults took more time than the arithmetic).
+        Runs of equal length are filtered together, as many as fit in :data:`BATCH_BYTES` of
+        float64 (at least one). Small batches keep the recursion in the cache and let the
+        allocator reuse the same memory for every batch: one batch of a whole DELTA day
+        (146 MB) faulted in fresh pages at every step, and the page faults took more time than
+        the arithmetic. A run is never split by channel: the recursion's Python loop runs once
+        per block of samples, whatever the batch's width.
         """
         filt = self.filter_for(recording.fs, recording.powerline)
         emg = recording.emg
@@ -272,15 +272,16 @@ class SignalChain:
                     f"runs longer than the zero-phase edge padding ({filt.padlen} samples) in {recording.source}",
                     f"a run of {length} samples",
                 )
-            width = max(1, BATCH_BYTES // (8 * (length + 2 * filt.padlen)))
-            for pieces in _batch_pieces(indices, channels, width):
-                batch = torch.empty(length, sum(c1 - c0 for _, c0, c1 in pieces), dtype=torch.float64)
-                for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
-                    batch[:, col : col + c1 - c0] = emg[runs[i][0] : runs[i][1], c0:c1]
+            per_batch = max(1, BATCH_BYTES // (8 * (length + 2 * filt.padlen) * channels))
+            for k in range(0, len(indices), per_batch):
+                batch_runs = indices[k : k + per_batch]
+                batch = torch.empty(length, len(batch_runs) * channels, dtype=torch.float64)
+                for j, i in enumerate(batch_runs):
+                    batch[:, j * channels : (j + 1) * channels] = emg[runs[i][0] : runs[i][1]]
                 if self.mode == "zero_phase":
-                    yield pieces, filt.zero_phase(batch)
+                    yield batch_runs, filt.zero_phase(batch)
                 else:
-                    yield pieces, filt.causal(batch, filt.initial_state(batch[0]))[0]
+                    yield batch_runs, filt.causal(batch, filt.initial_state(batch[0]))[0]
 
     def features(self, recording: Recording) -> WindowFeatures:
         """RMS windows of every segment of ``recording``, in segment order: ``(n_windows, channels)``."""
@@ -304,40 +305,24 @@ class SignalChain:
         for index, run in enumerate(run_of.tolist()):
             in_run[run].append(index)
         feats = torch.empty(first_row[-1], recording.n_channels, dtype=torch.float64)
-        for pieces, result in self._filtered_batches(recording):
-            for col, (i, c0, c1) in zip(_piece_columns(pieces), pieces):
+        channels = recording.n_channels
+        for batch_runs, result in self._filtered_batches(recording):
+            for j, i in enumerate(batch_runs):
                 begin = runs[i][0]
                 for index in in_run[i]:
                     seg = segments[index]
-                    piece = result[seg.start - begin : seg.stop - begin, col : col + c1 - c0]
-                    feats[first_row[index] : first_row[index + 1], c0:c1] = rms(piece)
+                    piece = result[seg.start - begin : seg.stop - begin, j * channels : (j + 1) * channels]
+                    feats[first_row[index] : first_row[index + 1]] = rms(piece)
         labels = torch.repeat_interleave(torch.tensor([seg.label for seg in segments], dtype=torch.int64), torch.tensor(counts, dtype=torch.int64))
         reps = torch.repeat_interleave(torch.tensor([seg.repetition for seg in segments], dtype=torch.int64), torch.tensor(counts, dtype=torch.int64))
         return WindowFeatures(feats, labels, reps, recording.subject, recording.day, recording.class_names, recording.source)
 
 
 #: float64 bytes filtered at a time (:meth:`SignalChain._filtered_batches`). Measured on a
-#: DELTA day (70 runs of 4000 x 64, 2 cores): 1-16 MiB all within 5 % of each other and
-#: about 2x faster than one 146 MB batch; far below glibc's 32 MiB mmap threshold, so the
-#: freed batch is reused instead of returned to the system.
+#: DELTA day (70 runs of 4000 x 64, one thread, ms a day): 2 MiB 343, 4 MiB 338, 8 MiB 233,
+#: 16 MiB 233, 30 MiB 254, and 677 as one 146 MB batch in a fresh process. Below glibc's
+#: 32 MiB mmap threshold, so a freed batch's memory is reused instead of given back.
 BATCH_BYTES = 8 << 20
-
-
-def _batch_pieces(indices: list[int], channels: int, width: int) -> Iterator[list[tuple[int, int, int]]]:
-    """Groups of ``(run, c0, c1)`` pieces at most ``width`` columns wide (a whole run is one piece when it fits)."""
-    if width >= channels:
-        per_batch = width // channels
-        for k in range(0, len(indices), per_batch):
-            yield [(i, 0, channels) for i in indices[k : k + per_batch]]
-    else:
-        for i in indices:
-            for c0 in range(0, channels, width):
-                yield [(i, c0, min(channels, c0 + width))]
-
-
-def _piece_columns(pieces: list[tuple[int, int, int]]) -> list[int]:
-    """The first batch column of each piece."""
-    return np.concatenate([[0], np.cumsum([c1 - c0 for _, c0, c1 in pieces])[:-1]]).astype(int).tolist()
 
 
 def _finite_positive(name: str, value: object, expected: str) -> float:
