@@ -19,7 +19,8 @@ The config key (``conf/config.yaml``):
   ``selection`` count for that selection; the shipped selection configs leave it ``null``.
 
 What it touches, and when: :meth:`ThreadPolicy.applied` calls ``torch.set_num_threads`` on
-entry and restores the previous count on exit. :meth:`deltacl.scenarios.study.Study.run`
+entry and restores the previous count on exit, and limits the BLAS that NumPy / SciPy load
+to the same count (``threadpoolctl``; deltacl's streaming update calls SciPy's ``dsymv``). :meth:`deltacl.scenarios.study.Study.run`
 applies ``default`` around the whole run, and the model selection applies ``selection``
 around each search (restored after). Nothing else in the library changes thread state: a
 learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly runs with the
@@ -100,6 +101,22 @@ def torch_threads(n: int | None) -> Iterator[None]:
             torch.set_num_threads(saved)
 
 
+@contextmanager
+def torch_and_blas_threads(n: int | None) -> Iterator[None]:
+    """:func:`torch_threads` and the same count for the BLAS libraries NumPy and SciPy load
+    (``threadpoolctl``): the per-sample mat-vec of ``learn_one`` is SciPy's ``dsymv``
+    (:func:`deltacl.learners.cholesky.symmetric_mv`), and OpenBLAS on two threads stalls like
+    torch's pool with another process on a core (20 -> 79 us a call here). ``None``: both as is.
+    """
+    if n is None:
+        yield
+        return
+    from threadpoolctl import threadpool_limits
+
+    with torch_threads(n), threadpool_limits(limits=n, user_api="blas"):
+        yield
+
+
 @dataclass(frozen=True)
 class ThreadPolicy:
     """Intra-op thread count per hot path (see the module docstring); ``None``: leave torch's setting.
@@ -134,8 +151,8 @@ class ThreadPolicy:
         return self.counts[path]
 
     def applied(self, path: str = "default"):
-        """A context manager: ``torch.set_num_threads(count(path))`` inside, the old count restored after."""
-        return torch_threads(self.count(path))
+        """A context manager: ``count(path)`` torch threads and BLAS threads inside, the old counts restored after."""
+        return torch_and_blas_threads(self.count(path))
 
     def describe(self) -> dict[str, int | None]:
         """``{path: count}`` as configured (``None``: torch's setting)."""

@@ -171,3 +171,19 @@ def test_spinner_runs_pinned_and_is_gone_after():
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
     assert sys.executable  # the spinner ran this interpreter
+
+
+def test_the_policy_limits_the_blas_that_learn_one_calls_and_restores_it() -> None:
+    """learn_one's per-sample mat-vec is SciPy's dsymv (symmetric_mv): inside ``applied`` the
+    loaded BLAS run on the policy's count, as torch does, and get their old count back after."""
+    from scipy.linalg import blas  # noqa: F401  (loads SciPy's OpenBLAS before the policy applies)
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_counts() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    assert blas_counts(), "no BLAS loaded: nothing to check"
+    with threadpool_limits(limits=2, user_api="blas"):
+        with ThreadPolicy.from_config(1).applied():
+            assert blas_counts() == [1] * len(blas_counts()) and torch.get_num_threads() == 1
+        assert blas_counts() == [2] * len(blas_counts())

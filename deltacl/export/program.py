@@ -135,7 +135,7 @@ class StepProgram(_Program):
         faulted = ticks_left > 0
         ticks_left = torch.where(faulted, ticks_left - 1, ticks_left)
         decided = filled >= n_blocks
-        scores = c._scores(c.rms.of_blocks(block_power).unsqueeze(0))[0]
+        scores = c._tick_scores(block_power.sum(0))
         raw = scores.argmax()
 
         # the majority vote (Controller._vote): ties go to the most recent of the tied labels
@@ -196,7 +196,7 @@ class CalibrateProgram(_Program):
         c.norm_scale64.copy_(torch.where(ok, scale, c.norm_scale64))
         c.norm_min.copy_(torch.where(ok, lo.to(c.norm_min.dtype), c.norm_min))
         c.norm_scale.copy_(torch.where(ok, scale.to(c.norm_scale.dtype), c.norm_scale))
-        c.tick_shift.copy_(c.tick_derived()[0])  # from the (selected) statistics above
+        c._refresh_tick()  # from the (selected) statistics above
         return code
 
 
@@ -225,7 +225,7 @@ class UpdateProgram(_Program):
         c.weights.copy_(torch.where(ok, weights[:n_inputs].to(c.weights.dtype), c.weights))
         if c.fit_intercept:
             c.bias.copy_(torch.where(ok, weights[n_inputs].to(c.bias.dtype), c.bias))
-        c.tick_offset.copy_(c.tick_derived()[1])  # from the (selected) bias and seen above
+        c._refresh_tick()  # from the (selected) weights and seen above
         return code
 
 

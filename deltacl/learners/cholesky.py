@@ -258,6 +258,43 @@ def solve(r: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(r, z, upper=True)
 
 
+def symmetric_mv(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """``p @ u`` for a symmetric ``p: (m, m)`` (both triangles stored) and ``u: (m,)``.
+
+    A contiguous float64 CPU ``p`` goes through BLAS ``dsymv`` (SciPy's), which reads one
+    triangle: at m = 500 the per-sample mat-vec of :class:`DeferredFactor` streams 1 MB
+    instead of 2 MB, 52 -> 20 us with its other buffers in the cache (``python -m bench
+    update``: ``learn_one`` median 175 -> 131 us with the 1-D feature map). It runs on the
+    BLAS threads that :class:`deltacl.threads.ThreadPolicy` sets (one by default: two
+    threads are 4x slower with another process on a core). Anything else, and under
+    TorchScript: ``torch.mv``.
+    """
+    if torch.jit.is_scripting():
+        return torch.mv(p, u)
+    return _symmetric_mv_eager(p, u)
+
+
+@torch.jit.ignore
+def _symmetric_mv_eager(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    global _DSYMV
+    if p.dtype == _F64 and u.dtype == _F64 and not p.is_cuda and p.is_contiguous() and not (p.requires_grad or u.requires_grad):
+        if _DSYMV is None:
+            from scipy.linalg.blas import dsymv  # lazy: 0.4 s of import, paid by streaming runs only
+            from threadpoolctl import threadpool_limits
+
+            # the BLAS this may just have loaded takes torch's thread count (the thread policy's,
+            # deltacl.threads), not OpenBLAS's default of one thread per core
+            threadpool_limits(limits=torch.get_num_threads(), user_api="blas")
+            _DSYMV = dsymv
+        # p.numpy().T is p itself (symmetric) in Fortran order: no copy on the way in
+        return torch.from_numpy(_DSYMV(1.0, p.numpy().T, u.numpy()))
+    return torch.mv(p, u)
+
+
+_F64 = torch.float64
+_DSYMV = None  # scipy.linalg.blas.dsymv, imported on first use
+
+
 def woodbury_solve(inverse: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``q = (A0^{-1} - K^T K) u`` and ``h = A0^{-1} u``.
 
@@ -270,7 +307,12 @@ def woodbury_solve(inverse: torch.Tensor, correction: torch.Tensor, u: torch.Ten
         Sherman-Morrison rows of ``U`` (:class:`DeferredFactor`). ``|h| / |q|`` bounds the
         cancellation in ``h - K^T K u`` (relative error ~ eps |h| / |q|).
     """
-    h = torch.mv(inverse, u)
+    return woodbury_from(torch.mv(inverse, u), correction, u)
+
+
+def woodbury_from(h: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`woodbury_solve` given ``h = A0^{-1} u (m,)`` already (:class:`DeferredFactor`
+    computes it with :func:`symmetric_mv`)."""
     if correction.shape[0] == 0:
         return h, h
     return torch.addmv(h, correction.T, torch.mv(correction, u), alpha=-1.0), h
@@ -346,7 +388,7 @@ class DeferredFactor:
         u = self.samples[j]
         torch.mul(x, 1.0 / root, out=u)
         k = self.correction[:j]
-        q, h = woodbury_solve(self.a0_inverse(), k, u)
+        q, h = woodbury_from(symmetric_mv(self.a0_inverse(), u), k, u)
         delta = 1.0 + float(torch.dot(u, q))
         if not math.isfinite(delta):
             raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")

@@ -48,3 +48,9 @@ class RandomFourierFeatures(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.cos(torch.addmm(self.phase, x, self.omega)) * self.scale
+
+    @torch.jit.unused
+    def one(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` of one sample ``x: (d,)`` -> ``(M,)``: a mat-vec and two in-place
+        ops (the per-sample path of ``learn_one``; the same values up to rounding)."""
+        return torch.addmv(self.phase, self.omega.t(), x).cos_().mul_(self.scale)

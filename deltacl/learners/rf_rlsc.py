@@ -57,6 +57,11 @@ class RFRLSC(RLSC):
     def _map(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_map(x.to(torch.float64))
 
+    def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
+        if self.fit_intercept:
+            return super()._transform_one(x)
+        return self.feature_map.one(x.to(torch.float64))
+
     @property
     def _n_mapped(self) -> int:
         return self.n_random

@@ -228,8 +228,12 @@ class RLSC(Learner):
         self._check_sample(x)
         if self._deferred is None:  # not `self.factor`: reading it folds the buffer
             self.reset(x.shape[0])
-        self._learn_one(self.transform(x[None])[0], label)
+        self._learn_one(self._transform_one(x), label)
         return self
+
+    def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`transform` of one sample ``x: (d,)`` -> ``(m,)``."""
+        return self.transform(x[None])[0]
 
     def _check_sample(self, x: torch.Tensor) -> None:
         """The checks of ``_check_x`` for one sample ``x: (d,)``, at a per-sample cost."""

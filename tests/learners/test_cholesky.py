@@ -239,3 +239,24 @@ def test_deferred_factor_is_torchscript_compatible() -> None:
         a = 0.9 * a + torch.outer(xi, xi)
     assert (factor - torch.linalg.cholesky(a, upper=True)).abs().max() <= TOL
     assert (gain - torch.linalg.solve(a, x[-1])).abs().max() <= TOL
+
+
+@given(st.integers(1, 40), st.integers(0, 2**31 - 1))
+@settings(max_examples=25, deadline=None)
+def test_symmetric_mv_equals_a_numpy_product_and_leaves_its_inputs(m: int, seed: int) -> None:
+    """``symmetric_mv`` (BLAS dsymv on one triangle) == numpy's full product, for any size."""
+    import numpy as np
+
+    from deltacl.learners.cholesky import symmetric_mv
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(m, m))
+    p = a @ a.T  # symmetric, both triangles
+    u = rng.normal(size=m)
+    pt, ut = torch.from_numpy(p.copy()), torch.from_numpy(u.copy())
+    got = symmetric_mv(pt, ut).numpy()
+    assert np.abs(got - p @ u).max() <= 1e-12 * max(1.0, np.abs(p).sum(1).max() * np.abs(u).max())
+    assert np.array_equal(pt.numpy(), p) and np.array_equal(ut.numpy(), u)
+    # float32 and non-contiguous inputs take torch.mv, with the same result
+    assert torch.allclose(symmetric_mv(pt.T.contiguous().T, ut), pt @ ut, atol=1e-12, rtol=0)
+    assert torch.allclose(symmetric_mv(pt.float(), ut.float()), (pt @ ut).float(), atol=1e-3, rtol=1e-4)
