@@ -313,10 +313,18 @@ class Controller(nn.Module):
             # nothing held yet: a channel starts from its first good sample of the block
             first_good = good.to(torch.int64).argmax(0)
             self.held.copy_(torch.where(good.any(0), x[first_good, channels], torch.zeros_like(self.held)))
-        rows = torch.arange(self.hop).unsqueeze(1).expand(self.hop, self.n_channels)
-        last_good_row = torch.where(good, rows, torch.full_like(rows, -1)).cummax(0).values
-        from_block = x.gather(0, last_good_row.clamp(min=0))
-        return torch.where(last_good_row >= 0, from_block, self.held.unsqueeze(0).expand(self.hop, self.n_channels))
+        # only the faulted channels are filled (a fault touches a few: the cummax over all 64
+        # took 33 us of a faulted tick's ~190); the others are copied as they are
+        faulted = torch.nonzero(~good.all(0)).flatten()
+        k = faulted.numel()
+        part, part_good = x.index_select(1, faulted), good.index_select(1, faulted)
+        rows = torch.arange(self.hop).unsqueeze(1).expand(self.hop, k)
+        last_good_row = torch.where(part_good, rows, torch.full_like(rows, -1)).cummax(0).values
+        from_block = part.gather(0, last_good_row.clamp(min=0))
+        held = self.held.index_select(0, faulted).unsqueeze(0).expand(self.hop, k)
+        out = x.clone()  # never the caller's block, changed in place
+        out.index_copy_(1, faulted, torch.where(last_good_row >= 0, from_block, held))
+        return out
 
     def _scores(self, rms: torch.Tensor) -> torch.Tensor:
         """``(n, n_labels)`` scores of raw RMS ``(n, channels)`` in the tick's dtype; untrained labels -inf.

@@ -319,9 +319,10 @@ class SignalChain:
 
 
 #: float64 bytes filtered at a time (:meth:`SignalChain._filtered_batches`). Measured on a
-#: DELTA day (70 runs of 4000 x 64, one thread, ms a day): 2 MiB 343, 4 MiB 338, 8 MiB 233,
-#: 16 MiB 233, 30 MiB 254, and 677 as one 146 MB batch in a fresh process. Below glibc's
-#: 32 MiB mmap threshold, so a freed batch's memory is reused instead of given back.
+#: DELTA day (70 runs of 4000 x 64, one thread, median ms a day in a warm process): 2 MiB
+#: 328, 4 MiB 261, 8 MiB 215, 16 MiB 207, 30 MiB 246, the whole day at once 353 (and 677 in
+#: a fresh process, whose every large allocation faults in new pages). 8 MiB stays below
+#: glibc's 32 MiB mmap threshold, so a freed batch's memory is reused, not given back.
 BATCH_BYTES = 8 << 20
 
 
