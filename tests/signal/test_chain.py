@@ -166,3 +166,62 @@ def test_streaming_rms_blocks_equal_the_offline_windows():
     blocks = torch.stack([rms.block_power(x[a : a + 100]) for a in range(0, 1200, 100)])
     streamed = torch.stack([rms.of_blocks(blocks[i - 4 : i]) for i in range(4, 13)])
     assert torch.allclose(streamed, rms(x), rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize(("window", "hop"), [(400, 100), (350, 100), (37, 5), (7, 7)])
+def test_rms_both_forms_match_a_direct_loop(window: int, hop: int) -> None:
+    """Hop-block powers when ``window % hop == 0`` (as the device), frames otherwise: both == the loop."""
+    x = np.random.default_rng(window).standard_normal((1234, 5))
+    got = RMSWindows(window, hop)(torch.from_numpy(x)).numpy()
+    assert got.shape == (n_windows(1234, window, hop), 5)
+    assert np.allclose(got, reference_rms(x, window, hop), rtol=1e-12, atol=0)
+
+
+def _runs_of_two_lengths() -> "Recording":
+    """Two runs of 1700 samples holding two segments each, then three runs of 900: batches of
+    equal-length runs, segments that do not start a run, and an unlabeled stretch."""
+    from deltacl.data.recording import Recording
+
+    rng = np.random.default_rng(3)
+    lengths = [1700, 1700, 900, 900, 900]
+    labels, reps = [], []
+    for k, n in enumerate(lengths):
+        if n == 1700:  # two holds in one run: class 0 then class 1, a gap of unlabeled samples first
+            labels += [-1] * 100 + [0] * 800 + [1] * 800
+            reps += [k] * n
+        else:
+            labels += [2] * n
+            reps += [k] * n
+    starts = tuple(int(s) for s in np.cumsum([0] + lengths[:-1]))
+    emg = torch.from_numpy((rng.standard_normal((sum(lengths), 3)) * [1.0, 5.0, 0.2]).astype(np.float32))
+    return Recording("S1", 0, emg, torch.tensor(labels), torch.tensor(reps), fs=1000.0, powerline=50.0,
+                     class_names=("a", "b", "c"), source="<runs of two lengths>", run_starts=starts)
+
+
+@pytest.mark.parametrize("mode", ["zero_phase", "causal"])
+def test_features_do_not_depend_on_the_batching(monkeypatch: pytest.MonkeyPatch, mode: str) -> None:
+    """One run per batch, every run of a length in one batch, and scipy per run then RMS per
+    segment: the same windows (the batch bookkeeping maps every segment to its run and rows)."""
+    import deltacl.signal.chain as chain_module
+
+    rec = _runs_of_two_lengths()
+    chain = SignalChain(mode=mode, band_high=450.0)
+    monkeypatch.setattr(chain_module, "BATCH_BYTES", 1)  # one run a batch
+    one = chain.features(rec)
+    monkeypatch.setattr(chain_module, "BATCH_BYTES", 1 << 30)  # all runs of a length together
+    together = chain.features(rec)
+    assert torch.equal(one.labels, together.labels) and torch.equal(one.repetitions, together.repetitions)
+    assert torch.allclose(one.features, together.features, rtol=1e-13, atol=0)
+    sos = chain.sos(rec.fs, rec.powerline).numpy()
+    filtered = np.empty(rec.emg.shape)
+    for start, stop in rec.runs():
+        x = rec.emg[start:stop].numpy().astype(np.float64)
+        if mode == "zero_phase":
+            filtered[start:stop] = scipy.signal.sosfiltfilt(sos, x, axis=0)
+        else:
+            zi = scipy.signal.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]
+            filtered[start:stop] = scipy.signal.sosfilt(sos, x, axis=0, zi=zi)[0]
+    expected = np.concatenate([reference_rms(filtered[s.start : s.stop], 200, 50) for s in rec.segments()])
+    assert [s.label for s in rec.segments()] == [0, 1, 0, 1, 2, 2, 2]
+    assert np.allclose(one.features.numpy(), expected, rtol=1e-9, atol=0)
+    assert one.labels.tolist() == sum([[s.label] * n_windows(s.length, 200, 50) for s in rec.segments()], [])
