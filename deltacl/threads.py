@@ -22,10 +22,15 @@ What it touches, and when: :meth:`ThreadPolicy.applied` calls ``torch.set_num_th
 entry and restores the previous count on exit, and limits the BLAS that NumPy / SciPy load
 to the same count (``threadpoolctl``; deltacl's streaming update calls SciPy's ``dsymv``). :meth:`deltacl.scenarios.study.Study.run`
 applies ``default`` around the whole run, and the model selection applies ``selection``
-around each search (restored after). Nothing else in the library changes thread state: a
-learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly runs with the
-caller's setting (call ``torch.set_num_threads(1)`` yourself, or use ``with
-ThreadPolicy().applied():``). Inter-op threads (``torch.set_num_interop_threads``) are not
+around each search (restored after). Nothing else in the library changes thread state, with
+one exception: a learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly
+runs with the caller's torch setting (call ``torch.set_num_threads(1)`` yourself, or use
+``with ThreadPolicy().applied():``), but the first ``learn_one`` of a process, whose mat-vec is
+SciPy's ``dsymv`` (:func:`deltacl.learners.cholesky.symmetric_mv`), sets the loaded BLAS
+libraries to torch's thread count at that moment: a BLAS that SciPy loads after the policy
+was applied (a run's first filter design or first ``learn_one`` do) would otherwise keep
+OpenBLAS's one thread per core, and two OpenBLAS threads take ``dsymv`` from 20 to 79 us beside
+a busy process. Inter-op threads (``torch.set_num_interop_threads``) are not
 touched: deltacl calls no inter-op API (``torch.jit.fork``, ``at::launch``), so the lazily
 created inter-op pool is never started by it.
 

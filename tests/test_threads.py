@@ -187,3 +187,23 @@ def test_the_policy_limits_the_blas_that_learn_one_calls_and_restores_it() -> No
         with ThreadPolicy.from_config(1).applied():
             assert blas_counts() == [1] * len(blas_counts()) and torch.get_num_threads() == 1
         assert blas_counts() == [2] * len(blas_counts())
+
+
+def test_the_first_learn_one_puts_a_blas_loaded_later_on_torchs_count() -> None:
+    """A BLAS loaded after the policy was applied (SciPy's, first needed by learn_one's dsymv)
+    would keep OpenBLAS's thread per core: the first symmetric_mv sets it to torch's count."""
+    import subprocess
+
+    code = (
+        "import torch; torch.set_num_threads(1)\n"
+        "from threadpoolctl import threadpool_info, threadpool_limits\n"
+        "import scipy.linalg.blas\n"
+        "threadpool_limits(limits=2, user_api='blas')  # as OpenBLAS's default on 2 cores\n"
+        "from deltacl.learners.cholesky import symmetric_mv\n"
+        "p = torch.eye(3, dtype=torch.float64)\n"
+        "assert torch.equal(symmetric_mv(p, torch.ones(3, dtype=torch.float64)), torch.ones(3, dtype=torch.float64))\n"
+        "print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env={**os.environ, "OMP_NUM_THREADS": "2"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "[1]"
