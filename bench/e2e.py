@@ -25,11 +25,15 @@ torch + Hydra + deltacl against numpy + scipy + h5py + choldate) and the table a
 the work after it (wall - start-up): a fresh process's ``import torch`` bounds the warm ratio.
 
 Also the default run: ``python -m deltacl +scenario=days`` (rf_rlsc, batch + incremental +
-joint) cold and warm: targets <= 15 s and <= 5 s.
+joint) cold and warm: targets <= 15 s and <= 5 s. And, for scale, the warm study run again in
+one long-lived process through the API (``--in-process``: Hydra's compose + ``deltacl.app.run``,
+three rounds, the best after the first), which a fresh process per run cannot show.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import pickle
@@ -146,6 +150,30 @@ def original_study(files: list[Path], cache: Path) -> dict:
     return out
 
 
+# ------------------------------------------------------------------ deltacl in one long-lived process
+def in_process_study(features: Path, out: Path, rounds: int = 3) -> list[float]:
+    """The same study (both learners, batch + incremental) run ``rounds`` times in this one
+    process through the API (Hydra's compose + :func:`deltacl.app.run`), each into a new
+    folder, with the feature cache warm: what a notebook or a study server pays per run once
+    torch and the code are loaded. Returns the wall time of each round (the first pays the
+    imports)."""
+    from hydra import compose, initialize_config_dir
+
+    from deltacl.app import config_dir
+    from deltacl.app import run as run_app
+
+    times = []
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        for i in range(rounds):
+            start = time.perf_counter()
+            for learner in LEARNERS:
+                overrides = ["+scenario=days", "scenario.settings=[batch,incremental]", f"learner={learner}", f"cache.dir={features}", "progress=false"]
+                with contextlib.redirect_stdout(io.StringIO()):
+                    run_app(compose(config_name="config", overrides=overrides), out / f"round{i}" / learner)
+            times.append(time.perf_counter() - start)
+    return times
+
+
 # ------------------------------------------------------------------ the timed runs
 def timed(cmd: list[str], env: dict) -> tuple[float, str]:
     start = time.perf_counter()
@@ -182,7 +210,8 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     files = data.day_files("P01")
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     study = ["scenario.settings=[batch,incremental]", "learner=rlsc,rf_rlsc"]
-    times: dict[str, list[float]] = {k: [] for k in ("deltacl cold", "deltacl warm", "original cold", "original warm", "default cold", "default warm", "deltacl start-up", "original start-up")}
+    times: dict[str, list[float]] = {k: [] for k in ("deltacl cold", "deltacl warm", "original cold", "original warm", "default cold", "default warm", "deltacl start-up", "original start-up",
+                                                     "deltacl in-process first", "deltacl in-process again")}
     acc: dict[str, dict] = {}
     print(load_line())
     with tempfile.TemporaryDirectory(prefix="bench-e2e-") as tmp:
@@ -200,6 +229,10 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
             for side, modules in STARTUP_IMPORTS.items():  # what every fresh process pays before any work
                 t, _ = timed([sys.executable, "-c", f"import {modules}"], env)
                 times[f"{side} start-up"].append(t)
+            t, out = timed([sys.executable, "-m", "bench.e2e", "--in-process", str(features), str(tmp / f"inproc{i}")], env)
+            rounds_s = json.loads(out.strip().splitlines()[-1])
+            times["deltacl in-process first"].append(rounds_s[0])
+            times["deltacl in-process again"].append(min(rounds_s[1:]))
             default_features = tmp / f"default{i}"
             for phase in ("cold", "warm"):
                 t, _ = timed(deltacl_cmd(tmp / f"def{i}{phase}", default_features, [], multirun=False), env)
@@ -214,6 +247,10 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
               f"{best[f'{side} start-up']:10.2f} | {work[side]:7.2f} | {work['original'] / work[side]:15.1f}x")
     print(f"start-up = a fresh `python -c 'import ...'` of each side's modules ({STARTUP_IMPORTS['deltacl']} / {STARTUP_IMPORTS['original']}); "
           "work = wall - start-up, compared at the same phase (cold with cold, warm with warm)")
+    again = best["deltacl in-process again"]
+    print(f"deltacl warm, one long-lived process (the study again through the API, torch already imported): {again:.2f} s a run "
+          f"= {best['original warm'] / again:.1f}x the original warm's fresh process (first run in that process {best['deltacl in-process first']:.2f} s); "
+          "not the target's measure (a fresh process per run), what a notebook or study server would see")
     print("\nACC (final model, mean over the 6 days' test repetitions):")
     print(f"{'learner':<8} | {'setting':<11} | {'deltacl':>7} | {'original':>8}")
     for name in LEARNERS:
@@ -232,6 +269,9 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
 
 
 def main(argv: list[str]) -> int:
+    if argv and argv[0] == "--in-process":
+        print(json.dumps(in_process_study(Path(argv[1]), Path(argv[2]))))
+        return 0
     if argv and argv[0] == "--original":
         cache, files = Path(argv[1]), [Path(p) for p in argv[2:]]
         print(json.dumps(original_study(files, cache)))
