@@ -122,6 +122,18 @@ def torch_and_blas_threads(n: int | None) -> Iterator[None]:
         yield
 
 
+def blas_threads_like_torch() -> None:
+    """Set every loaded BLAS library (NumPy's, SciPy's) to torch's current thread count.
+
+    Called once, by the first ``learn_one`` (:func:`deltacl.learners.cholesky.symmetric_mv`),
+    right after it imports SciPy's BLAS: a library loaded after :meth:`ThreadPolicy.applied`
+    was entered is not limited by it and would keep OpenBLAS's one thread per core.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=torch.get_num_threads(), user_api="blas")
+
+
 @dataclass(frozen=True)
 class ThreadPolicy:
     """Intra-op thread count per hot path (see the module docstring); ``None``: leave torch's setting.

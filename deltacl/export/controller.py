@@ -233,8 +233,7 @@ class Controller(nn.Module):
         self.register_buffer("tick_phase", torch.zeros(n_inputs if omega is not None else 0, dtype=dtype))
         self.register_buffer("tick_weights", torch.zeros(n_labels, n_inputs if omega is not None else n_channels, dtype=dtype))  # transposed: one gemv
         self.register_buffer("tick_bias", torch.zeros(n_labels, dtype=dtype))
-        self._refresh_tick_weights()
-        self._refresh_tick()
+        self._refresh_tick_weights()  # and every folded map of the tick (_refresh_tick)
 
     # the random-feature draw as the checkpoint holds it, for Python callers (a TorchScript
     # module has no properties: there it is rff64.omega / rff64.phase); None for linear RLSC

@@ -258,6 +258,10 @@ def solve(r: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(r, z, upper=True)
 
 
+_F64 = torch.float64
+_DSYMV = None  # scipy.linalg.blas.dsymv, imported on first use (symmetric_mv)
+
+
 def symmetric_mv(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     """``p @ u`` for a symmetric ``p: (m, m)`` (both triangles stored) and ``u: (m,)``.
 
@@ -280,19 +284,15 @@ def _symmetric_mv_eager(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     if p.dtype == _F64 and u.dtype == _F64 and not p.is_cuda and p.is_contiguous() and not (p.requires_grad or u.requires_grad):
         if _DSYMV is None:
             from scipy.linalg.blas import dsymv  # lazy: 0.4 s of import, paid by streaming runs only
-            from threadpoolctl import threadpool_limits
 
-            # the BLAS this may just have loaded takes torch's thread count (the thread policy's,
-            # deltacl.threads), not OpenBLAS's default of one thread per core
-            threadpool_limits(limits=torch.get_num_threads(), user_api="blas")
+            from deltacl.threads import blas_threads_like_torch
+
+            blas_threads_like_torch()  # the BLAS this may just have loaded: not one thread per core
             _DSYMV = dsymv
         # p.numpy().T is p itself (symmetric) in Fortran order: no copy on the way in
         return torch.from_numpy(_DSYMV(1.0, p.numpy().T, u.numpy()))
     return torch.mv(p, u)
 
-
-_F64 = torch.float64
-_DSYMV = None  # scipy.linalg.blas.dsymv, imported on first use
 
 
 def woodbury_solve(inverse: torch.Tensor, correction: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

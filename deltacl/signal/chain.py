@@ -304,8 +304,8 @@ class SignalChain:
         run_of = np.searchsorted(np.asarray([a for a, _ in runs]), [seg.start for seg in segments], side="right") - 1
         for index, run in enumerate(run_of.tolist()):
             in_run[run].append(index)
-        feats = torch.empty(first_row[-1], recording.n_channels, dtype=torch.float64)
         channels = recording.n_channels
+        feats = torch.empty(first_row[-1], channels, dtype=torch.float64)
         for batch_runs, result in self._filtered_batches(recording):
             for j, i in enumerate(batch_runs):
                 begin = runs[i][0]
