@@ -324,7 +324,12 @@ def check_native_update_changes_the_model_and_keeps_old_classes(cls: type[Learne
     model.update(x[60:], y[60:])
     after = model.scores(x)
     expect(model.classes[:3].tolist() == [0, 1, 2], f"earlier classes moved: {model.classes.tolist()}")
-    expect(not torch.equal(after[:, :3], before), f"update ({cls.update_rule}) left the scores unchanged")
+    # beyond rounding: a model that recomputes its scores with one more output column may
+    # round differently (float32 MLP scores moved by 1e-6 with MKL on an AMD CPU) without
+    # having learned anything
+    change = max_difference(after[:, :3], before)
+    rounding = 1e3 * torch.finfo(before.dtype).eps * max(1.0, float(before.abs().max()))
+    expect(change > rounding, f"update ({cls.update_rule}) left the scores unchanged (max change {change:.3g}, rounding {rounding:.3g})")
     for c in (0, 1, 2):
         hit = float((model.predict(x[y == c]) == c).double().mean())
         expect(hit > 0.5, f"class {c} is predicted on {hit:.2f} of its windows after the update (expected > 0.5)")

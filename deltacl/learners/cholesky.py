@@ -85,6 +85,7 @@ from __future__ import annotations
 import math
 from typing import Optional, Tuple
 
+import numpy as np
 import torch
 
 
@@ -117,23 +118,49 @@ def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0
 
 
 def add_gram_upper(out: torch.Tensor, x: torch.Tensor, beta: float = 1.0, block: int = 128, negate: bool = False) -> torch.Tensor:
-    """``out <- beta * out + X^T X`` in place, on and above the diagonal blocks only.
+    """``out <- beta * out + X^T X`` in place, on and above the diagonal (at least) only.
+
+    Eagerly, for float64 CPU tensors, one BLAS ``dsyrk`` (SciPy's) on the Fortran-order view of
+    ``out``, whose lower triangle is ``out``'s upper one: ``k m^2`` flops, the triangle only,
+    no temporary (:func:`_host_float64` says when). Otherwise (TorchScript, ``torch.export``,
+    float32, a strided ``out``) ``addmm_`` block column by block column, which also writes the
+    lower part of the diagonal blocks. Either way only the upper triangle is meaningful.
 
     Args:
-        out: ``(m, m)`` Gram whose upper triangle is read (entries below the diagonal blocks
-            are left as they are).
+        out: ``(m, m)`` Gram whose upper triangle is read (entries below the diagonal are
+            left as they are, or hold partial sums: never read them).
         x: ``(k, m)`` samples.
         beta: weight of the old ``out``.
-        block: block-column width, as in :func:`gram_upper`.
+        block: block-column width of the ``addmm_`` form, as in :func:`gram_upper`.
         negate: ``out <- beta * out - X^T X`` instead (the downdate, :func:`downdate`).
     Returns:
         ``out``.
     """
+    if torch.jit.is_scripting():
+        return _add_gram_upper_blocks(out, x, beta, block, negate)
+    return _add_gram_upper_eager(out, x, beta, block, negate)
+
+
+def _add_gram_upper_blocks(out: torch.Tensor, x: torch.Tensor, beta: float, block: int, negate: bool) -> torch.Tensor:
     m = out.shape[0]
     alpha = -1.0 if negate else 1.0
     for c0 in range(0, m, block):
         c1 = min(m, c0 + block)
         out[:c1, c0:c1].addmm_(x[:, :c1].t(), x[:, c0:c1], beta=beta, alpha=alpha)
+    return out
+
+
+@torch.jit.ignore
+def _add_gram_upper_eager(out: torch.Tensor, x: torch.Tensor, beta: float, block: int, negate: bool) -> torch.Tensor:
+    if not (x.shape[0] > 0 and _host_float64(out, x.contiguous())):
+        return _add_gram_upper_blocks(out, x, beta, block, negate)
+    x = x.contiguous()  # a strided x (k m entries) is cheaper to copy than to take blockwise
+    dsyrk = _scipy("dsyrk")
+    view = out.numpy().T  # F-order: its lower triangle is out's upper one
+    # x.numpy().T is X^T (m, k) in F-order, so trans=0 computes X^T X: no copy either way
+    result = dsyrk(-1.0 if negate else 1.0, x.numpy().T, beta=beta, c=view, trans=0, lower=1, overwrite_c=1)
+    if not np.shares_memory(result, view):  # pragma: no cover - f2py copies only non-F-order input
+        view[...] = result
     return out
 
 
@@ -171,7 +198,7 @@ def refactor(gram: torch.Tensor, x: torch.Tensor, beta: float = 1.0) -> Tuple[to
         keep the old state; nothing is raised, so a branch-free program can select).
     """
     gram = add_gram_upper(gram, x, beta)
-    factor, info = torch.linalg.cholesky_ex(gram, upper=True)
+    factor, info = potrf_upper(gram)
     # One reduction instead of isfinite(factor).all() (which made four (m, m) temporaries):
     # with info == 0 and a finite Gram, |R_ij| <= sqrt(G_jj) < 1.4e154, so the sum of the
     # m^2 entries cannot overflow; it is finite exactly when every entry is. A non-finite
@@ -216,7 +243,7 @@ def downdate(gram: torch.Tensor, x: torch.Tensor, weight: float = 1.0, margin: f
     m = gram.shape[0]
     scale = gram.diagonal().abs().max()
     gram = add_gram_upper(gram, x * math.sqrt(weight), beta=1.0, negate=True)
-    factor, info = torch.linalg.cholesky_ex(gram, upper=True)
+    factor, info = potrf_upper(gram)
     floor = margin * m * 2.220446049250313e-16 * scale
     pivots = factor.diagonal()
     ok = (info == 0) & torch.isfinite(factor.sum()) & (pivots * pivots).min().ge(floor)
@@ -233,13 +260,77 @@ def update_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor,
     return torch.addmm(targets, x.t(), onehot, beta=beta)
 
 
+_F64 = torch.float64
+_SCIPY: dict = {}  # SciPy's dsymv / dsyrk / dpotrf, imported on first eager use (_scipy)
+
+
+def _scipy(name: str):
+    """SciPy's BLAS / LAPACK routine ``name`` (``dsymv``, ``dsyrk``, ``dpotrf``), imported on
+    first use: 0.4 s of import, paid by the first eager fit / update / ``learn_one`` only."""
+    if not _SCIPY:
+        from scipy.linalg.blas import dsymv, dsyrk
+        from scipy.linalg.lapack import dpotrf
+
+        from deltacl.threads import blas_threads_like_torch
+
+        blas_threads_like_torch()  # the BLAS this may just have loaded: not one thread per core
+        _SCIPY.update(dsymv=dsymv, dsyrk=dsyrk, dpotrf=dpotrf)
+    return _SCIPY[name]
+
+
+@torch.jit.ignore
+def _host_float64(*tensors: torch.Tensor) -> bool:
+    """Whether SciPy's BLAS / LAPACK may work on ``tensors`` through ``.numpy()`` views, in place:
+    plain (not traced by ``torch.export`` / ``torch.compile``: no tensor subclass), float64,
+    CPU, C-contiguous, outside autograd.
+
+    Why SciPy's: at m = 500 on one thread, its ``dsyrk`` forms the Gram's triangle in 5.0 ms
+    where four ``addmm_`` block calls take 7.9 ms, and its ``dpotrf`` works in place on the
+    Fortran-order view (2.2 ms) where ``torch.linalg.cholesky_ex`` copies, factors and zeroes
+    with ``triu`` (3.3 ms); ``python -m bench update`` has the daily update.
+    """
+    if torch.compiler.is_compiling():
+        return False
+    for t in tensors:
+        if type(t) is not torch.Tensor or t.dtype != _F64 or t.device.type != "cpu" or not t.is_contiguous() or t.requires_grad:
+            return False
+    return True
+
+
+def potrf_upper(a: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    """``torch.linalg.cholesky_ex(a, upper=True)``: the upper factor of ``a: (m, m)`` (only its
+    upper triangle is read) in new storage, strictly lower triangle zero, and ``info`` (0-d
+    int32, 0 when ``a`` is positive definite, else the order of the failing leading minor;
+    the factor is then garbage).
+
+    Eagerly, for a float64 CPU ``a``: LAPACK ``dpotrf`` (SciPy's) on the Fortran-order view of
+    a copy, in place; otherwise (TorchScript, ``torch.export``, float32) torch's.
+    """
+    if torch.jit.is_scripting():
+        return torch.linalg.cholesky_ex(a, upper=True)
+    return _potrf_upper_eager(a)
+
+
+@torch.jit.ignore
+def _potrf_upper_eager(a: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+    if not (a.ndim == 2 and a.shape[0] > 0 and _host_float64(a)):
+        return torch.linalg.cholesky_ex(a, upper=True)
+    factor = a.clone()
+    view = factor.numpy().T  # F-order: its lower triangle is a's upper one
+    # lower=1 on the view: A = L L^T with L^T = factor's upper triangle; clean=1 zeroes the rest
+    result, info = _scipy("dpotrf")(view, lower=1, clean=1, overwrite_a=1)
+    if not np.shares_memory(result, view):  # pragma: no cover - f2py copies only non-F-order input
+        view[...] = result
+    return factor, torch.tensor(info, dtype=torch.int32)
+
+
 def cholesky_upper(a: torch.Tensor) -> torch.Tensor:
     """Upper factor of a symmetric positive-definite ``a: (m, m)``; a clear error otherwise.
 
     Only the upper triangle of ``a`` is read (LAPACK ``potrf``), so a Gram whose lower part
     was never formed (:func:`gram_upper`) is fine.
     """
-    r, info = torch.linalg.cholesky_ex(a, upper=True)
+    r, info = potrf_upper(a)
     if int(info) != 0:
         raise FloatingPointError(
             f"the regularized Gram matrix is not positive definite (leading minor {int(info)} of {a.shape[0]}): "
@@ -258,8 +349,6 @@ def solve(r: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.linalg.solve_triangular(r, z, upper=True)
 
 
-_F64 = torch.float64
-_DSYMV = None  # scipy.linalg.blas.dsymv, imported on first use (symmetric_mv)
 
 
 def symmetric_mv(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -280,17 +369,9 @@ def symmetric_mv(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
 
 @torch.jit.ignore
 def _symmetric_mv_eager(p: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    global _DSYMV
-    if p.dtype == _F64 and u.dtype == _F64 and not p.is_cuda and p.is_contiguous() and not (p.requires_grad or u.requires_grad):
-        if _DSYMV is None:
-            from scipy.linalg.blas import dsymv  # lazy: 0.4 s of import, paid by streaming runs only
-
-            from deltacl.threads import blas_threads_like_torch
-
-            blas_threads_like_torch()  # the BLAS this may just have loaded: not one thread per core
-            _DSYMV = dsymv
+    if _host_float64(p, u):
         # p.numpy().T is p itself (symmetric) in Fortran order: no copy on the way in
-        return torch.from_numpy(_DSYMV(1.0, p.numpy().T, u.numpy()))
+        return torch.from_numpy(_scipy("dsymv")(1.0, p.numpy().T, u.numpy()))
     return torch.mv(p, u)
 
 

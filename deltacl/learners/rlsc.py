@@ -34,7 +34,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, cholesky_upper, downdate_targets, solve, update_targets
+from deltacl.learners.cholesky import DeferredFactor, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
 
@@ -158,7 +158,8 @@ class RLSC(Learner):
         self.reset(x.shape[1])
         phi = self.transform(x)
         self._add_classes(y)
-        gram = phi.T @ phi
+        # the upper triangle only (a syrk: half the flops of phi.T @ phi); nothing reads the rest
+        gram = add_gram_upper(phi.new_zeros(phi.shape[1], phi.shape[1]), phi)
         gram.diagonal().add_(self.lam)
         # the Gram is kept (2 MB at m = 500) so that a day's update needs no R^T R
         self._deferred = DeferredFactor(cholesky_upper(gram), self.fold_every, gram=gram)

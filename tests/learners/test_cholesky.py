@@ -203,22 +203,27 @@ def test_cholesky_upper_reports_non_positive_definite() -> None:
 
 
 def test_kernels_are_torchscript_compatible() -> None:
+    # scripted, the kernels run torch's own ops; eagerly, float64 goes through SciPy's BLAS /
+    # LAPACK (dsyrk, dpotrf): the same values up to rounding, on the triangle that is read
     a, r = spd_factor(5, 6)
     x = samples(3, 5, 6)
     for fn, args in (
         (update_targets, (r, x, x @ r, 0.9)),
         (rank_k_update, (r, x, 0.9)),
         (gram_upper, (r, x, 0.9, 2)),
-        (add_gram_upper, (r.T @ r, x, 0.9, 2)),
+        (add_gram_upper, (r.T @ r, x, 0.9, 2)),  # in place: each call gets its own copy below
     ):
         scripted = torch.jit.script(fn)
-        assert torch.allclose(scripted(*args), fn(*args), atol=1e-12, rtol=0)
+        got = scripted(*(t.clone() if isinstance(t, torch.Tensor) else t for t in args))
+        want = fn(*(t.clone() if isinstance(t, torch.Tensor) else t for t in args))
+        assert torch.allclose(torch.triu(got), torch.triu(want), atol=1e-12, rtol=0), fn.__name__
     p = torch.linalg.inv(a)
     q1, h1 = torch.jit.script(woodbury_solve)(p, x[:2], x[2])
     q2, h2 = woodbury_solve(p, x[:2], x[2])
     assert torch.allclose(q1, q2, atol=1e-12, rtol=0) and torch.allclose(h1, h2, atol=1e-12, rtol=0)
-    got, want = torch.jit.script(refactor)(r.T @ r, x, 0.8), refactor(r.T @ r, x, 0.8)
-    assert all(torch.equal(g, w) for g, w in zip(got, want))
+    (g1, r1, ok1), (g2, r2, ok2) = torch.jit.script(refactor)(r.T @ r, x, 0.8), refactor(r.T @ r, x, 0.8)
+    assert bool(ok1) and bool(ok2) and lower_is_zero(r1) and lower_is_zero(r2)
+    assert torch.allclose(torch.triu(g1), torch.triu(g2), atol=1e-12, rtol=0) and torch.allclose(r1, r2, atol=1e-12, rtol=0)
 
 
 def test_deferred_factor_is_torchscript_compatible() -> None:

@@ -1,0 +1,95 @@
+"""The eager float64 path of the Cholesky kernels (SciPy's ``dsyrk`` / ``dpotrf`` in place on
+Fortran-order views) against numpy written here, and the cases that must take torch's path."""
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deltacl.learners import RLSC
+from deltacl.learners import cholesky
+from deltacl.learners.cholesky import add_gram_upper, cholesky_upper, downdate, potrf_upper, refactor
+
+F64 = torch.float64
+
+
+def spd(m: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    z = rng.standard_normal((m + 3, m))
+    return z.T @ z + 0.5 * np.eye(m)
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 40), k=st.integers(0, 50), beta=st.floats(0.05, 1.0), negate=st.booleans(), seed=st.integers(0, 10**6), strided=st.booleans())
+def test_add_gram_upper_equals_numpy_on_the_upper_triangle(m, k, beta, negate, seed, strided):
+    rng = np.random.default_rng(seed)
+    old = spd(m, seed)
+    x = rng.standard_normal((k, m))
+    want = beta * old + (-1.0 if negate else 1.0) * x.T @ x
+    xt = torch.from_numpy(np.asfortranarray(x)) if strided else torch.from_numpy(x)  # a strided (k, m) view too
+    out = torch.from_numpy(old.copy())
+    got = add_gram_upper(out, xt, beta, negate=negate)
+    assert got is out  # in place
+    upper = np.triu_indices(m)
+    np.testing.assert_allclose(got.numpy()[upper], want[upper], rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 40), seed=st.integers(0, 10**6))
+def test_potrf_upper_is_the_upper_factor_with_a_zero_lower_triangle(m, seed):
+    a = spd(m, seed)
+    junk = a.copy()
+    junk[np.tril_indices(m, -1)] = np.nan  # only the upper triangle may be read
+    factor, info = potrf_upper(torch.from_numpy(junk))
+    r = factor.numpy()
+    assert int(info) == 0 and info.dtype == torch.int32
+    assert np.all(np.tril(r, -1) == 0) and np.all(np.diag(r) > 0)
+    np.testing.assert_allclose(r.T @ r, a, rtol=1e-10, atol=1e-12 * np.abs(a).max())
+    np.testing.assert_allclose(r, np.linalg.cholesky(a).T, rtol=1e-9, atol=1e-12)
+
+
+def test_potrf_upper_reports_the_failing_minor_as_torch_does():
+    a = spd(6, 1)
+    a[3, 3] = -1.0  # leading minor 4 is not positive definite
+    got = potrf_upper(torch.from_numpy(a))[1]
+    want = torch.linalg.cholesky_ex(torch.from_numpy(a), upper=True)[1]
+    assert int(got) == int(want) == 4
+    with pytest.raises(FloatingPointError, match="leading minor 4 of 6"):
+        cholesky_upper(torch.from_numpy(a))
+
+
+def test_refactor_and_downdate_flag_non_finite_and_indefinite_results():
+    g = torch.from_numpy(spd(8, 2))
+    x = torch.ones(1, 8, dtype=F64)
+    assert bool(refactor(g.clone(), x, 0.9)[2])
+    assert not bool(refactor(g.clone(), x * float("nan"), 0.9)[2])
+    assert not bool(refactor(g.clone(), x * 1e200, 1.0)[2])  # squares overflow
+    assert not bool(downdate(g.clone(), x * 100.0, 1.0)[2])  # removes more than is there
+
+
+def test_other_inputs_take_torch_path_with_the_same_values():
+    a = torch.from_numpy(spd(7, 3))
+    x = torch.rand(5, 7, dtype=F64)
+    eager = refactor(a.clone(), x, 0.7)
+    for cast in (lambda t: t.float(), lambda t: t.clone().requires_grad_(False).T.contiguous().T):
+        other = refactor(cast(a), cast(x), 0.7)
+        assert bool(other[2])
+        assert torch.allclose(other[1].double(), eager[1], rtol=1e-5 if other[1].dtype == torch.float32 else 1e-12, atol=1e-6)
+    # autograd: torch's ops, differentiable
+    leaf = a.clone().requires_grad_(True)
+    factor, info = potrf_upper(leaf * 1.0)
+    factor.sum().backward()
+    assert leaf.grad is not None and int(info) == 0
+
+
+def test_rlsc_fit_and_update_run_on_scipy_kernels(monkeypatch):
+    # the dispatch itself: without it every result above would still hold on torch's path
+    used = []
+    real = cholesky._scipy
+    monkeypatch.setattr(cholesky, "_scipy", lambda name: used.append(name) or real(name))
+    x, y = torch.rand(60, 6, dtype=F64), torch.arange(60) % 3
+    model = RLSC(lam=0.1).fit(x[:30], y[:30]).update(x[30:], y[30:])
+    assert used.count("dsyrk") == 2 and used.count("dpotrf") == 2
+    full = RLSC(lam=0.1).fit(x, y)
+    assert torch.allclose(model.weights, full.weights, rtol=0, atol=1e-12)
