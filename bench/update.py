@@ -5,7 +5,7 @@ channels (uniform [0, 1] stand-ins), RF features with gamma = 0.5, lambda = 0.01
 first fitted on a previous day's 518 windows. Methods:
 
 * daily update — ours: :meth:`RLSC.update` with the day's 518 feature rows (the Gram kept
-  since ``fit`` plus ``X^T X``, one Cholesky: :meth:`DeferredFactor.add_block`);
+  since ``fit`` plus ``X^T X`` by one ``dsyrk``, one ``dpotrf``: :meth:`DeferredFactor.add_block`);
   (a) batch re-fit on all 1036 windows; (b) the original study's
   per-sample rank-1 update ``choldate.cholupdate(R, x)`` followed by two triangular solves
   (``scipy.linalg.solve_triangular``, BLAS on one thread: its fastest setting here) per
@@ -236,7 +236,7 @@ def daily_rows(prev: tuple[torch.Tensor, torch.Tensor], today: tuple[torch.Tenso
         f"ours achieves {FLOOR_FLOPS / t_ours / 1e9:.1f} GFLOP/s = {t_ours / t_floor:.2f}x the floor"
     )
     return [
-        Row("daily: ours, RLSC.update (blocked rank-k, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
+        Row("daily: ours, RLSC.update (syrk + potrf, k=518)", t_ours, None, t_b / t_ours, err_ours, f"{'PASS' if ok else 'FAIL'} (>= {DAILY_SPEEDUP:.0f}x, err <= {W_TOL:g})"),
         Row("daily: (a) batch re-fit on all 1036 windows", t_batch, None, t_b / t_batch, 0.0),
         Row("daily: (b) choldate.cholupdate + 2 solves / sample", t_b, None, 1.0, err_b),
         Row("daily: RF feature map of 518 windows (not in the above)", t_feat),

@@ -43,7 +43,11 @@ Everything here keeps ``R`` (or an exact implicit form of it) the factor of
   (:meth:`deltacl.export.controller.Controller.update`, its ``torch.export`` program):
   ``gram <- beta gram + X^T X`` and its Cholesky factor, with an ``ok`` flag instead of an
   exception so that a branch-free program can keep the old state; :func:`update_targets` is
-  its twin for ``b <- beta b + X^T Y``. Both compile with TorchScript.
+  its twin for ``b <- beta b + X^T Y``. Both compile with TorchScript. Eagerly, float64 on the
+  CPU, the Gram's triangle is one SciPy ``dsyrk`` and the factor one ``dpotrf``, both in place
+  on Fortran-order views (:func:`add_gram_upper`, :func:`potrf_upper`); scripted, exported,
+  float32 or under autograd, torch's ``addmm_`` blocks and ``cholesky_ex``: the same values up
+  to rounding (1.4-1.6x slower at m = 500).
 * :func:`downdate` — its inverse, the exact rank-``k`` *downdate* that removes a block again:
   ``gram <- gram - w X^T X`` and the factor of the result (``w = beta^age``, the weight the block
   carries after ``age`` forgetting steps), with the same ``ok`` flag; ``ok`` is false unless the

@@ -25,10 +25,21 @@ from torch import nn
 
 
 
-def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One-step ``(A (S,S), B (S,), C (S,), D scalar)`` of the cascade, by probing sosfilt."""
-    import scipy.signal  # lazy: a run whose windows come from the feature cache builds no filter (start-up)
+def _step(sos: np.ndarray, x: float, state: np.ndarray) -> tuple[float, np.ndarray]:
+    """One sample through the cascade in ``scipy.signal.sosfilt``'s convention (transposed
+    direct form II, ``a0 = 1``): ``(y, new state (n_sections, 2))`` from ``state (n_sections, 2)``."""
+    new = np.empty_like(state)
+    for i, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        y = b0 * x + state[i, 0]
+        new[i, 0] = b1 * x - a1 * y + state[i, 1]
+        new[i, 1] = b2 * x - a2 * y
+        x = y
+    return x, new
 
+
+def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One-step ``(A (S,S), B (S,), C (S,), D scalar)`` of the cascade, by probing :func:`_step`
+    (numpy: no ``scipy.signal`` import, which costs a cold run 0.6-1.6 s)."""
     n_sections = sos.shape[0]
     size = 2 * n_sections
     a = np.empty((size, size))
@@ -36,11 +47,25 @@ def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     for j in range(size):
         zi = np.zeros(size)
         zi[j] = 1.0
-        y, zf = scipy.signal.sosfilt(sos, np.zeros(1), zi=zi.reshape(n_sections, 2))
+        y, zf = _step(sos, 0.0, zi.reshape(n_sections, 2))
         a[:, j] = zf.reshape(-1)
-        c[j] = y[0]
-    y, zf = scipy.signal.sosfilt(sos, np.ones(1), zi=np.zeros((n_sections, 2)))
-    return a, zf.reshape(-1), c, float(y[0])
+        c[j] = y
+    y, zf = _step(sos, 1.0, np.zeros((n_sections, 2)))
+    return a, zf.reshape(-1), c, float(y)
+
+
+def _steady_state(sos: np.ndarray) -> np.ndarray:
+    """``(S,)`` state after a unit step has settled (``scipy.signal.sosfilt_zi``): per section
+    the fixed point ``s = A s + B`` of its one-step map, scaled by the DC gain of the sections
+    before it."""
+    out = np.empty((sos.shape[0], 2))
+    scale = 1.0
+    for i, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+        # s0 = b1 - a1 (b0 + s0) + s1,  s1 = b2 - a2 (b0 + s0)  (input 1, output b0 + s0)
+        system = np.array([[1.0 + a1, -1.0], [a2, 1.0]])
+        out[i] = scale * np.linalg.solve(system, [b1 - a1 * b0, b2 - a2 * b0])
+        scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    return out.reshape(-1)
 
 
 class SOSFilter(nn.Module):
@@ -66,6 +91,8 @@ class SOSFilter(nn.Module):
         sos = np.atleast_2d(np.asarray(sos, dtype=np.float64))
         if sos.ndim != 2 or sos.shape[1] != 6 or sos.shape[0] == 0:
             raise ValueError(f"SOSFilter: sos must be an (n_sections, 6) array, got shape {sos.shape}")
+        if not np.all(sos[:, 3] == 1.0):  # as scipy.signal.sosfilt requires
+            raise ValueError(f"SOSFilter: sos[:, 3] (each section's a0) must be 1, got {sos[:, 3].tolist()}")
         if block < 1:
             raise ValueError(f"SOSFilter: block must be a length >= 1 sample, got {block}")
         self.n_sections = int(sos.shape[0])
@@ -95,10 +122,7 @@ class SOSFilter(nn.Module):
         self.register_buffer("block_state", torch.from_numpy(np.concatenate([observe, powers[block]])))
         self.register_buffer("block_input", torch.from_numpy(np.concatenate([toeplitz, inject])))
         self.register_buffer("block_map", torch.cat([self.block_state, self.block_input], dim=1))
-        import scipy.signal
-
-        zi = scipy.signal.sosfilt_zi(sos).reshape(-1)
-        self.register_buffer("steady_state", torch.from_numpy(zi))
+        self.register_buffer("steady_state", torch.from_numpy(_steady_state(sos)))
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
         self.padlen = 3 * taps
 
