@@ -568,6 +568,78 @@ class DeferredFactor:
         return self.r0
 
 
+class EagerDeferredFactor(DeferredFactor):
+    """:class:`DeferredFactor` whose per-sample step runs in numpy, for eager callers (float64).
+
+    The same state, the same arithmetic and every other method as the base; only the step of
+    :meth:`push` (``u``, ``h = P0 u`` by SciPy's ``dsymv``, ``q = h - K^T (K u)``, ``delta``, the
+    new row of ``K`` and the gain) works on numpy views of :attr:`samples`, :attr:`correction`
+    and ``P0``. Why: ``learn_one`` at m = 500 is dispatch-bound. A torch op on a 500-vector
+    costs ~5 us of dispatch on a 2.25 GHz core, a numpy call ~2 us, and making a numpy view
+    2.5 us, so the views are made once. They are re-made whenever a tensor behind them is
+    another one, checked by data pointer: a copy, e.g. ``copy.deepcopy``, gets its own views,
+    and pickling drops them. :class:`deltacl.learners.RLSC` uses this class. TorchScript
+    compiles the base (:func:`script_deferred_factor`), never this one. Tensors other than
+    float64 go through the base.
+    """
+
+    def push(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
+        if x.dtype != _F64 or self.samples.dtype != _F64 or x.requires_grad or x.device.type != "cpu":
+            return super().push(x, beta)
+        return torch.from_numpy(self.push_array(x.numpy(), beta))
+
+    def push_array(self, x: np.ndarray, beta: float = 1.0) -> np.ndarray:
+        """:meth:`push` of a float64 ``x: (m,)`` array; returns the gain as an array ``(m,)``."""
+        if self.full() or self.scale * beta < self.min_scale:
+            self.fold()
+        q, delta, root = self._gain_array(x, beta)
+        if self.count > 0 and delta < 1.0 - 1e-8:
+            # delta >= 1 in exact arithmetic: rounding broke the product form, restart from a fresh R0
+            self.fold()
+            q, delta, root = self._gain_array(x, beta)
+        j = self.count
+        np.multiply(q, 1.0 / math.sqrt(delta), out=self._views()[1][j])
+        self.count = j + 1
+        self.scale *= beta
+        q *= 1.0 / (delta * root)
+        return q
+
+    def _gain_array(self, x: np.ndarray, beta: float) -> tuple[np.ndarray, float, float]:
+        """:meth:`DeferredFactor._gain` in numpy (the same steps, the same checks)."""
+        j = self.count
+        root = math.sqrt(self.scale * beta)
+        samples, correction, inverse = self._views()
+        u = samples[j]
+        np.multiply(x, 1.0 / root, out=u)
+        h = _scipy("dsymv")(1.0, inverse, u)
+        if j == 0:
+            q = h
+        else:
+            k = correction[:j]
+            q = h - (k @ u) @ k
+        delta = 1.0 + float(u @ q)
+        if not math.isfinite(delta):
+            raise ValueError("DeferredFactor.push: the sample gives a non-finite update (NaN/Inf in x?)")
+        if j > 0:
+            self.stale = float(h @ h) > self.max_growth * self.max_growth * float(q @ q)
+        return q, delta, root
+
+    def _views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """numpy views ``(U (J, m), K (J, m), P0 (m, m) in F-order)`` of the current tensors."""
+        inverse = self.a0_inverse()
+        key = (self.samples.data_ptr(), self.correction.data_ptr(), inverse.data_ptr())
+        cache = self.__dict__.get("_cache")
+        if cache is None or cache[0] != key:
+            # P0 is symmetric and C-contiguous (a0_inverse), so its .T view is P0 in F-order
+            cache = self._cache = (key, self.samples.numpy(), self.correction.numpy(), inverse.numpy().T)
+        return cache[1], cache[2], cache[3]
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_cache", None)  # views of this object's tensors: a copy makes its own
+        return state
+
+
 def script_deferred_factor() -> type:
     """Compile :class:`DeferredFactor` with TorchScript (for the device); returns the class.
 

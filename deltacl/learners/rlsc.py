@@ -34,7 +34,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
+from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
 
@@ -89,7 +89,7 @@ class RLSC(Learner):
     #: :class:`~deltacl.learners.cholesky.DeferredFactor`). At m = 500, 128 gave the lowest
     #: mean and median per sample of 32..256 (one fold + one inverse, ~1 ms each, per J).
     fold_every: int = 128
-    _deferred: DeferredFactor | None = None  # the state behind :attr:`factor`
+    _deferred: EagerDeferredFactor | None = None  # the state behind :attr:`factor`
 
     def __init__(self, lam: float = 1.0, forgetting: float = 1.0, rank_one_below: int = 8, fit_intercept: bool = True) -> None:
         super().__init__()
@@ -162,7 +162,7 @@ class RLSC(Learner):
         gram = add_gram_upper(phi.new_zeros(phi.shape[1], phi.shape[1]), phi)
         gram.diagonal().add_(self.lam)
         # the Gram is kept (2 MB at m = 500) so that a day's update needs no R^T R
-        self._deferred = DeferredFactor(cholesky_upper(gram), self.fold_every, gram=gram)
+        self._deferred = EagerDeferredFactor(cholesky_upper(gram), self.fold_every, gram=gram)
         self.targets = phi.T @ one_hot(y, self.classes)
         self.weights = solve(self.factor, self.targets)
         self.n_seen = int(x.shape[0])
@@ -267,16 +267,42 @@ class RLSC(Learner):
         """
         beta = self.forgetting if beta is None else beta
         deferred = self._deferred
-        gain = deferred.push(phi, beta)  # first: it raises before any state changes
-        column = self._column(y)
-        if beta != 1.0:
-            self.targets.mul_(beta)
-        self.targets[:, column].add_(phi)
-        self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
-        self.weights[:, column].add_(gain)
+        if phi.dtype == _F64 and isinstance(deferred, EagerDeferredFactor):
+            # numpy on cached views (EagerDeferredFactor says why): 4 calls instead of 6 torch ops
+            p = phi.numpy()
+            gain = deferred.push_array(p, beta)  # first: it raises before any state changes
+            column = self._column(y)
+            if beta != 1.0:
+                self.targets.mul_(beta)
+            targets, weights = self._arrays()
+            targets[:, column] += p
+            weights -= np.outer(gain, p @ weights)
+            weights[:, column] += gain
+        else:
+            gain = deferred.push(phi, beta)
+            column = self._column(y)
+            if beta != 1.0:
+                self.targets.mul_(beta)
+            self.targets[:, column].add_(phi)
+            self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
+            self.weights[:, column].add_(gain)
         self.n_seen += 1
         if deferred.full():
             self._fold()
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """numpy views of :attr:`targets` and :attr:`weights`, re-made when either tensor is
+        another one (by data pointer and shape: a copy, or a class added, gets new views)."""
+        key = (self.targets.data_ptr(), self.weights.data_ptr(), tuple(self.weights.shape))
+        cache = self.__dict__.get("_array_cache")
+        if cache is None or cache[0] != key:
+            cache = self._array_cache = (key, self.targets.numpy(), self.weights.numpy())
+        return cache[1], cache[2]
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_array_cache", None)  # views of this object's tensors: a copy makes its own
+        return state
 
     def _column(self, y: int) -> int:
         """Column of label ``y`` in :attr:`classes`, adding the class if new (cached lookup)."""
@@ -317,7 +343,7 @@ class RLSC(Learner):
 
     @factor.setter
     def factor(self, r: torch.Tensor | None) -> None:
-        self._deferred = None if r is None else DeferredFactor(r, self.fold_every)
+        self._deferred = None if r is None else EagerDeferredFactor(r, self.fold_every)
 
     def _fold(self) -> None:
         """Fold the deferred samples into ``R`` and recompute ``W`` from ``R`` and ``b``."""
@@ -411,7 +437,7 @@ class RLSC(Learner):
         self.n_seen = int(state["n_seen"])
         self.classes = state["classes"].to(torch.int64).clone()
         gram = state.get("gram")
-        self._deferred = DeferredFactor(state["factor"].to(_F64).clone(), self.fold_every, gram=None if gram is None else gram.to(_F64).clone())
+        self._deferred = EagerDeferredFactor(state["factor"].to(_F64).clone(), self.fold_every, gram=None if gram is None else gram.to(_F64).clone())
         self.targets = state["targets"].to(_F64).clone()
         self.weights = state["weights"].to(_F64).clone()
         return self

@@ -93,3 +93,68 @@ def test_rlsc_fit_and_update_run_on_scipy_kernels(monkeypatch):
     assert used.count("dsyrk") == 2 and used.count("dpotrf") == 2
     full = RLSC(lam=0.1).fit(x, y)
     assert torch.allclose(model.weights, full.weights, rtol=0, atol=1e-12)
+
+
+# -- the eager per-sample step (EagerDeferredFactor + RLSC's numpy weight update) ------------
+def stream(model, x, y):
+    for xi, yi in zip(x, y.tolist()):
+        model.learn_one(xi, yi)
+    return model
+
+
+@pytest.mark.parametrize("forgetting", [1.0, 0.97])
+def test_eager_step_equals_the_torch_step_and_batch(forgetting):
+    from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor
+
+    g = torch.Generator().manual_seed(3)
+    x, y = torch.rand(300, 12, generator=g, dtype=F64), torch.randint(0, 4, (300,), generator=g)
+    eager, torch_path = (RLSC(lam=0.1, forgetting=forgetting) for _ in range(2))
+    eager.fold_every = torch_path.fold_every = 32  # streams that cross folds
+    eager.fit(x[:40], y[:40]), torch_path.fit(x[:40], y[:40])
+    torch_path._deferred.__class__ = DeferredFactor  # the base: torch's ops
+    assert isinstance(eager._deferred, EagerDeferredFactor)
+    stream(eager, x[40:], y[40:])
+    stream(torch_path, x[40:], y[40:])
+    assert torch.allclose(eager.weights, torch_path.weights, rtol=0, atol=1e-12)
+    if forgetting == 1.0:
+        assert torch.allclose(eager.weights, RLSC(lam=0.1).fit(x, y).weights, rtol=0, atol=1e-10)
+
+
+def test_a_copy_mid_stream_gets_its_own_views():
+    import copy
+    import pickle
+
+    g = torch.Generator().manual_seed(4)
+    x, y = torch.rand(200, 8, generator=g, dtype=F64), torch.randint(0, 3, (200,), generator=g)
+    model = RLSC(lam=0.1)
+    model.fold_every = 64
+    model = stream(model.fit(x[:30], y[:30]), x[30:100], y[30:100])  # views made, buffer part full
+    twin, thawed = copy.deepcopy(model), pickle.loads(pickle.dumps(model))
+    for m in (model, twin, thawed):
+        stream(m, x[100:], y[100:])
+    want = RLSC(lam=0.1).fit(x, y).weights
+    for m in (model, twin, thawed):  # a stale view would write into the other model's buffers
+        assert torch.allclose(m.weights, want, rtol=0, atol=1e-10)
+
+
+def test_a_new_class_mid_stream_refreshes_the_weight_views():
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(120, 6, generator=g, dtype=F64)
+    y = torch.cat([torch.randint(0, 2, (60,), generator=g), torch.randint(0, 4, (60,), generator=g)])
+    model = RLSC(lam=0.1)
+    model.fold_every = 16
+    model = stream(model.fit(x[:20], y[:20]), x[20:], y[20:])
+    assert model.classes.tolist() == [0, 1, 2, 3]
+    assert torch.allclose(model.weights, RLSC(lam=0.1).fit(x, y).weights, rtol=0, atol=1e-10)
+
+
+def test_a_nan_sample_changes_nothing_on_the_eager_step():
+    model = RLSC(lam=0.1).fit(torch.rand(20, 5, dtype=F64), torch.arange(20) % 2)
+    model.learn_one(torch.rand(5, dtype=F64), 1)
+    before = {k: v.clone() for k, v in model.state_dict().items() if isinstance(v, torch.Tensor)}
+    count = model._deferred.count
+    with pytest.raises(ValueError):
+        model.learn_one(torch.full((5,), float("nan"), dtype=F64), 0)
+    assert model._deferred.count == count
+    after = model.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
