@@ -269,16 +269,16 @@ _SCIPY: dict = {}  # SciPy's dsymv / dsyrk / dpotrf, imported on first eager use
 
 
 def _scipy(name: str):
-    """SciPy's BLAS / LAPACK routine ``name`` (``dsymv``, ``dsyrk``, ``dpotrf``), imported on
+    """SciPy's BLAS / LAPACK routine ``name`` (``dger``, ``dsymv``, ``dsyrk``, ``dpotrf``), imported on
     first use: 0.4 s of import, paid by the first eager fit / update / ``learn_one`` only."""
     if not _SCIPY:
-        from scipy.linalg.blas import dsymv, dsyrk
+        from scipy.linalg.blas import dger, dsymv, dsyrk
         from scipy.linalg.lapack import dpotrf
 
         from deltacl.threads import blas_threads_like_torch
 
         blas_threads_like_torch()  # the BLAS this may just have loaded: not one thread per core
-        _SCIPY.update(dsymv=dsymv, dsyrk=dsyrk, dpotrf=dpotrf)
+        _SCIPY.update(dger=dger, dsymv=dsymv, dsyrk=dsyrk, dpotrf=dpotrf)
     return _SCIPY[name]
 
 
@@ -592,23 +592,26 @@ class EagerDeferredFactor(DeferredFactor):
         """:meth:`push` of a float64 ``x: (m,)`` array; returns the gain as an array ``(m,)``."""
         if self.full() or self.scale * beta < self.min_scale:
             self.fold()
-        q, delta, root = self._gain_array(x, beta)
+        views = self._views()
+        q, delta, root = self._gain_array(x, beta, views)
         if self.count > 0 and delta < 1.0 - 1e-8:
             # delta >= 1 in exact arithmetic: rounding broke the product form, restart from a fresh R0
             self.fold()
-            q, delta, root = self._gain_array(x, beta)
+            views = self._views()
+            q, delta, root = self._gain_array(x, beta, views)
         j = self.count
-        np.multiply(q, 1.0 / math.sqrt(delta), out=self._views()[1][j])
+        np.multiply(q, 1.0 / math.sqrt(delta), out=views[1][j])
         self.count = j + 1
         self.scale *= beta
         q *= 1.0 / (delta * root)
         return q
 
-    def _gain_array(self, x: np.ndarray, beta: float) -> tuple[np.ndarray, float, float]:
-        """:meth:`DeferredFactor._gain` in numpy (the same steps, the same checks)."""
+    def _gain_array(self, x: np.ndarray, beta: float, views: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, float, float]:
+        """:meth:`DeferredFactor._gain` in numpy (the same steps, the same checks) on ``views``
+        (:meth:`_views`)."""
         j = self.count
         root = math.sqrt(self.scale * beta)
-        samples, correction, inverse = self._views()
+        samples, correction, inverse = views
         u = samples[j]
         np.multiply(x, 1.0 / root, out=u)
         h = _scipy("dsymv")(1.0, inverse, u)

@@ -60,7 +60,31 @@ class RFRLSC(RLSC):
     def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
         if self.fit_intercept:
             return super()._transform_one(x)
-        return self.feature_map.one(x.to(torch.float64))
+        if x.requires_grad or x.device.type != "cpu":
+            return self.feature_map.one(x.to(torch.float64))
+        # numpy on cached views of omega and phase: 3 calls, ~15 us, where the module's
+        # addmv + cos_ + mul_ and its attribute lookups take ~50 us on a 2.25 GHz core
+        omega, phase, scale = self._feature_arrays()
+        phi = x.numpy().astype(np.float64, copy=False) @ omega
+        phi += phase
+        np.cos(phi, out=phi)
+        phi *= scale
+        return torch.from_numpy(phi)
+
+    def _feature_arrays(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(omega (d, M), phase (M,), sqrt(2 / M))`` as numpy views, re-made when the feature
+        map's buffers are other tensors (by data pointer: a copy gets its own)."""
+        fm = self.feature_map
+        key = (fm.omega.data_ptr(), fm.phase.data_ptr())
+        cache = self.__dict__.get("_feature_cache")
+        if cache is None or cache[0] != key:
+            cache = self._feature_cache = (key, fm.omega.numpy(), fm.phase.numpy(), float(fm.scale))
+        return cache[1], cache[2], cache[3]
+
+    def __getstate__(self) -> dict:
+        state = super().__getstate__()
+        state.pop("_feature_cache", None)
+        return state
 
     @property
     def _n_mapped(self) -> int:

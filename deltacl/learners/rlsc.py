@@ -34,7 +34,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
+from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, _scipy as _scipy_blas, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
 
@@ -64,6 +64,18 @@ class LinearScorer(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.feature_map(x.to(self.weights.dtype)) @ self.weights
+
+
+def _rank_one_update(weights: np.ndarray, gain: np.ndarray, row: np.ndarray) -> None:
+    """``weights -= outer(gain, row)`` in place for ``weights: (m, c)``: BLAS ``dger`` on the
+    Fortran-order view (5 us at m = 500, c = 7, where ``np.outer`` and the subtraction take 23 us)."""
+    dger = _scipy_blas("dger")
+    if weights.flags.f_contiguous:
+        dger(-1.0, gain, row, a=weights, overwrite_a=1)
+    elif weights.flags.c_contiguous:
+        dger(-1.0, row, gain, a=weights.T, overwrite_a=1)
+    else:
+        weights -= np.outer(gain, row)
 
 
 class RLSC(Learner):
@@ -276,7 +288,7 @@ class RLSC(Learner):
                 self.targets.mul_(beta)
             targets, weights = self._arrays()
             targets[:, column] += p
-            weights -= np.outer(gain, p @ weights)
+            _rank_one_update(weights, gain, p @ weights)  # W -= gain (phi^T W), in place
             weights[:, column] += gain
         else:
             gain = deferred.push(phi, beta)
@@ -293,7 +305,7 @@ class RLSC(Learner):
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """numpy views of :attr:`targets` and :attr:`weights`, re-made when either tensor is
         another one (by data pointer and shape: a copy, or a class added, gets new views)."""
-        key = (self.targets.data_ptr(), self.weights.data_ptr(), tuple(self.weights.shape))
+        key = (self.targets.data_ptr(), self.weights.data_ptr(), self.targets.shape, self.weights.shape)
         cache = self.__dict__.get("_array_cache")
         if cache is None or cache[0] != key:
             cache = self._array_cache = (key, self.targets.numpy(), self.weights.numpy())

@@ -158,3 +158,47 @@ def test_a_nan_sample_changes_nothing_on_the_eager_step():
     assert model._deferred.count == count
     after = model.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+@pytest.mark.parametrize("layout", ["F", "C", "strided"])
+def test_rank_one_update_in_place_equals_numpy(layout):
+    from deltacl.learners.rlsc import _rank_one_update
+
+    rng = np.random.default_rng(6)
+    w0 = rng.standard_normal((9, 4))
+    gain, row = rng.standard_normal(9), rng.standard_normal(4)
+    w = {"F": np.asfortranarray(w0.copy()), "C": w0.copy(), "strided": np.repeat(w0, 2, axis=1)[:, ::2]}[layout]
+    _rank_one_update(w, gain, row)
+    np.testing.assert_allclose(w, w0 - np.outer(gain, row), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_rf_rlsc_streams_on_its_numpy_feature_map(dtype):
+    import copy
+
+    from deltacl.learners import RFRLSC
+
+    g = torch.Generator().manual_seed(7)
+    x, y = torch.rand(160, 5, generator=g, dtype=dtype), torch.randint(0, 3, (160,), generator=g)
+    model = RFRLSC(lam=0.1, gamma=0.5, n_features=40, seed=1).fit(x[:20], y[:20])
+    for i in range(20, 90):
+        assert torch.allclose(model._transform_one(x[i]), model.feature_map.one(x[i].to(F64)), rtol=0, atol=1e-14)
+        model.learn_one(x[i], int(y[i]))
+    twin = copy.deepcopy(model)
+    twin.feature_map.omega.mul_(2.0)  # the copy's own buffers: the original's views must not see this
+    stream(model, x[90:], y[90:])
+    want = RFRLSC(lam=0.1, gamma=0.5, n_features=40, seed=1).fit(x, y).weights
+    assert torch.allclose(model.weights, want, rtol=0, atol=1e-10)
+    assert torch.allclose(twin._transform_one(x[0]), twin.feature_map.one(x[0].to(F64)), rtol=0, atol=1e-14)
+
+
+def test_a_refit_with_a_new_feature_map_refreshes_the_feature_views():
+    from deltacl.learners import RFRLSC
+
+    g = torch.Generator().manual_seed(8)
+    x, y = torch.rand(60, 5, generator=g, dtype=F64), torch.randint(0, 3, (60,), generator=g)
+    model = RFRLSC(lam=0.1, gamma=0.5, n_features=40, seed=1).fit(x[:20], y[:20])
+    model.learn_one(x[20], int(y[20]))  # views made
+    model.seed = 2
+    model.fit(x[:20, :4], y[:20])  # another draw, another input width: new buffers
+    assert torch.allclose(model._transform_one(x[21, :4]), model.feature_map.one(x[21, :4]), rtol=0, atol=1e-14)
