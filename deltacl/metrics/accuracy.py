@@ -8,6 +8,7 @@ Example:
     >>> preds, target = torch.tensor([0, 0, 1, 1]), torch.tensor([0, 0, 0, 2])
     >>> round(balanced_accuracy(preds, target, num_classes=3), 4)
     0.3333
+    >>> from deltacl.metrics import BalancedAccuracy  # built on first use (torchmetrics)
     >>> metric = BalancedAccuracy(num_classes=3)
     >>> metric.update(preds[:2], target[:2]); metric.update(preds[2:], target[2:])
     >>> round(float(metric.compute()), 4)
