@@ -60,8 +60,8 @@ class RFRLSC(RLSC):
     def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
         if self.fit_intercept:
             return super()._transform_one(x)
-        if x.requires_grad or x.device.type != "cpu":
-            return self.feature_map.one(x.to(torch.float64))
+        if x.dtype not in (torch.float32, torch.float64) or x.requires_grad or x.device.type != "cpu":
+            return self.feature_map.one(x.to(torch.float64))  # e.g. bfloat16, which numpy lacks
         # numpy on cached views of omega and phase: 3 calls, ~15 us, where the module's
         # addmv + cos_ + mul_ and its attribute lookups take ~50 us on a 2.25 GHz core
         omega, phase, scale = self._feature_arrays()

@@ -202,3 +202,15 @@ def test_a_refit_with_a_new_feature_map_refreshes_the_feature_views():
     model.seed = 2
     model.fit(x[:20, :4], y[:20])  # another draw, another input width: new buffers
     assert torch.allclose(model._transform_one(x[21, :4]), model.feature_map.one(x[21, :4]), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_rf_rlsc_learn_one_takes_dtypes_numpy_lacks(dtype):
+    from deltacl.learners import RFRLSC
+
+    x, y = torch.rand(30, 4).to(dtype), torch.arange(30) % 2
+    model = RFRLSC(lam=0.1, gamma=0.5, n_features=16, seed=0).fit(x[:10], y[:10])
+    for i in range(10, 30):
+        model.learn_one(x[i], int(y[i]))
+    want = RFRLSC(lam=0.1, gamma=0.5, n_features=16, seed=0).fit(x, y).weights
+    assert torch.allclose(model.weights, want, rtol=0, atol=1e-10)
