@@ -92,6 +92,7 @@ from typing import Optional, Tuple
 import numpy as np
 import torch
 
+from deltacl.learners.numpy_views import views, without_views
 
 def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0, block: int = 128) -> torch.Tensor:
     """``beta * R^T R + X^T X`` on and above the diagonal blocks, for ``r: (m, m)`` upper.
@@ -156,9 +157,9 @@ def _add_gram_upper_blocks(out: torch.Tensor, x: torch.Tensor, beta: float, bloc
 
 @torch.jit.ignore
 def _add_gram_upper_eager(out: torch.Tensor, x: torch.Tensor, beta: float, block: int, negate: bool) -> torch.Tensor:
-    if not (x.shape[0] > 0 and _host_float64(out, x.contiguous())):
-        return _add_gram_upper_blocks(out, x, beta, block, negate)
     x = x.contiguous()  # a strided x (k m entries) is cheaper to copy than to take blockwise
+    if not (x.shape[0] > 0 and _host_float64(out, x)):
+        return _add_gram_upper_blocks(out, x, beta, block, negate)
     dsyrk = _scipy("dsyrk")
     view = out.numpy().T  # F-order: its lower triangle is out's upper one
     # x.numpy().T is X^T (m, k) in F-order, so trans=0 computes X^T X: no copy either way
@@ -265,12 +266,12 @@ def update_targets(targets: torch.Tensor, x: torch.Tensor, onehot: torch.Tensor,
 
 
 _F64 = torch.float64
-_SCIPY: dict = {}  # SciPy's dsymv / dsyrk / dpotrf, imported on first eager use (_scipy)
+_SCIPY: dict = {}  # SciPy's dger / dsymv / dsyrk / dpotrf, imported on first eager use (_scipy)
 
 
 def _scipy(name: str):
     """SciPy's BLAS / LAPACK routine ``name`` (``dger``, ``dsymv``, ``dsyrk``, ``dpotrf``), imported on
-    first use: 0.4 s of import, paid by the first eager fit / update / ``learn_one`` only."""
+    first use: 0.2-0.4 s of import, paid once, by the first eager fit / update / ``learn_one``."""
     if not _SCIPY:
         from scipy.linalg.blas import dger, dsymv, dsyrk
         from scipy.linalg.lapack import dpotrf
@@ -629,18 +630,12 @@ class EagerDeferredFactor(DeferredFactor):
 
     def _views(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """numpy views ``(U (J, m), K (J, m), P0 (m, m) in F-order)`` of the current tensors."""
-        inverse = self.a0_inverse()
-        key = (self.samples.data_ptr(), self.correction.data_ptr(), inverse.data_ptr())
-        cache = self.__dict__.get("_cache")
-        if cache is None or cache[0] != key:
-            # P0 is symmetric and C-contiguous (a0_inverse), so its .T view is P0 in F-order
-            cache = self._cache = (key, self.samples.numpy(), self.correction.numpy(), inverse.numpy().T)
-        return cache[1], cache[2], cache[3]
+        samples, correction, inverse = views(self, "step", self.samples, self.correction, self.a0_inverse())
+        # P0 is symmetric and C-contiguous (a0_inverse), so its .T view is P0 in F-order
+        return samples, correction, inverse.T
 
     def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_cache", None)  # views of this object's tensors: a copy makes its own
-        return state
+        return without_views(self.__dict__)
 
 
 def script_deferred_factor() -> type:

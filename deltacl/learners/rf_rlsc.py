@@ -18,6 +18,7 @@ from torch import nn
 
 from deltacl.learners.random_features import RandomFourierFeatures
 from deltacl.learners.hyperparameters import integer, positive
+from deltacl.learners.numpy_views import views
 from deltacl.learners.rlsc import RLSC
 
 
@@ -72,19 +73,11 @@ class RFRLSC(RLSC):
         return torch.from_numpy(phi)
 
     def _feature_arrays(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(omega (d, M), phase (M,), sqrt(2 / M))`` as numpy views, re-made when the feature
-        map's buffers are other tensors (by data pointer: a copy gets its own)."""
+        """``(omega (d, M), phase (M,), sqrt(2 / M))``, the first two numpy views re-made when the
+        feature map's buffers are other tensors (:func:`~deltacl.learners.numpy_views.views`)."""
         fm = self.feature_map
-        key = (fm.omega.data_ptr(), fm.phase.data_ptr())
-        cache = self.__dict__.get("_feature_cache")
-        if cache is None or cache[0] != key:
-            cache = self._feature_cache = (key, fm.omega.numpy(), fm.phase.numpy(), float(fm.scale))
-        return cache[1], cache[2], cache[3]
-
-    def __getstate__(self) -> dict:
-        state = super().__getstate__()
-        state.pop("_feature_cache", None)
-        return state
+        omega, phase = views(self, "feature_map", fm.omega, fm.phase)
+        return omega, phase, fm.scale
 
     @property
     def _n_mapped(self) -> int:

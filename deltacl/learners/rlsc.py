@@ -34,6 +34,7 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
+from deltacl.learners.numpy_views import views, without_views
 from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, _scipy as _scipy_blas, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
@@ -303,18 +304,11 @@ class RLSC(Learner):
             self._fold()
 
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """numpy views of :attr:`targets` and :attr:`weights`, re-made when either tensor is
-        another one (by data pointer and shape: a copy, or a class added, gets new views)."""
-        key = (self.targets.data_ptr(), self.weights.data_ptr(), self.targets.shape, self.weights.shape)
-        cache = self.__dict__.get("_array_cache")
-        if cache is None or cache[0] != key:
-            cache = self._array_cache = (key, self.targets.numpy(), self.weights.numpy())
-        return cache[1], cache[2]
+        """numpy views of :attr:`targets` and :attr:`weights` (:func:`~deltacl.learners.numpy_views.views`)."""
+        return views(self, "weights", self.targets, self.weights)
 
     def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state.pop("_array_cache", None)  # views of this object's tensors: a copy makes its own
-        return state
+        return without_views(self.__dict__)  # views of this object's tensors: a copy makes its own
 
     def _column(self, y: int) -> int:
         """Column of label ``y`` in :attr:`classes`, adding the class if new (cached lookup)."""

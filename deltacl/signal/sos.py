@@ -54,18 +54,10 @@ def _state_space(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return a, zf.reshape(-1), c, float(y)
 
 
-def _steady_state(sos: np.ndarray) -> np.ndarray:
-    """``(S,)`` state after a unit step has settled (``scipy.signal.sosfilt_zi``): per section
-    the fixed point ``s = A s + B`` of its one-step map, scaled by the DC gain of the sections
-    before it."""
-    out = np.empty((sos.shape[0], 2))
-    scale = 1.0
-    for i, (b0, b1, b2, _, a1, a2) in enumerate(sos):
-        # s0 = b1 - a1 (b0 + s0) + s1,  s1 = b2 - a2 (b0 + s0)  (input 1, output b0 + s0)
-        system = np.array([[1.0 + a1, -1.0], [a2, 1.0]])
-        out[i] = scale * np.linalg.solve(system, [b1 - a1 * b0, b2 - a2 * b0])
-        scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
-    return out.reshape(-1)
+def _steady_state(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(S,)`` state after a unit step has settled (``scipy.signal.sosfilt_zi``): the fixed
+    point ``s = A s + B`` of the one-step map ``(A (S, S), B (S,))`` (:func:`_state_space`)."""
+    return np.linalg.solve(np.eye(a.shape[0]) - a, b)
 
 
 class SOSFilter(nn.Module):
@@ -122,7 +114,7 @@ class SOSFilter(nn.Module):
         self.register_buffer("block_state", torch.from_numpy(np.concatenate([observe, powers[block]])))
         self.register_buffer("block_input", torch.from_numpy(np.concatenate([toeplitz, inject])))
         self.register_buffer("block_map", torch.cat([self.block_state, self.block_input], dim=1))
-        self.register_buffer("steady_state", torch.from_numpy(_steady_state(sos)))
+        self.register_buffer("steady_state", torch.from_numpy(_steady_state(a, b)))
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
         self.padlen = 3 * taps
 

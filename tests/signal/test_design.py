@@ -86,7 +86,7 @@ def test_one_step_maps_and_steady_state_are_scipys(order, seed, notch):
     y, zf = scipy.signal.sosfilt(sos, np.ones(1), zi=np.zeros((n, 2)))
     np.testing.assert_allclose(b, zf.reshape(-1), rtol=1e-13, atol=1e-15)
     assert d == pytest.approx(y[0], rel=1e-13)
-    np.testing.assert_allclose(_steady_state(sos), scipy.signal.sosfilt_zi(sos).reshape(-1), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(_steady_state(a, b), scipy.signal.sosfilt_zi(sos).reshape(-1), rtol=1e-9, atol=1e-12)
 
 
 def test_a_section_with_a0_other_than_one_is_refused():
