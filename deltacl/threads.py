@@ -6,12 +6,21 @@ selection's ``eigh`` is ~400 x 400): a second intra-op thread gains at most ~1.5
 process on one of the cores torch's pool waits for its stalled thread at every parallel
 region, 10-100x slower (``python -m bench threads``
 measures each path with 1 and 2 threads, idle and contended; the README has the table).
-So the default is one thread for everything; ``threads: N`` (``N >= 1``) changes it.
+So the default is one torch thread for everything; ``threads: N`` (``N >= 1``) changes it.
+
+One path is not a torch count: ``filtering``, the recordings of a subject filtered at a time,
+each in its own Python thread on the ``default`` torch count
+(:meth:`deltacl.signal.chain.SignalChain.features_of`). Threads that share no parallel region
+do not wait for each other, so a busy core only slows them to one core's pace: the shipped
+config filters 2 recordings at a time (a DELTA subject's 6 days: 1.9x faster on a quiet 2-core
+machine, no slower beside a busy process; ``python -m bench threads``). ``threads: N`` filters
+N at a time; ``threads: null`` one at a time.
 
 The config key (``conf/config.yaml``):
 
-* ``threads: 1`` — every step of a run; or a mapping ``threads: {default: 1, selection: 2}``
-  whose keys are :data:`PATHS` (missing keys take ``default``).
+* ``threads: 1`` — every step of a run, one recording filtered at a time; or a mapping
+  ``threads: {default: 1, selection: 2, filtering: 2}`` whose keys are :data:`PATHS` (missing
+  keys take ``default``).
 * ``threads: null`` — leave torch's setting alone (what the process was started with, e.g.
   ``OMP_NUM_THREADS``).
 * on the command line: ``threads=2``, ``threads.selection=2``, ``threads=null``.
@@ -52,7 +61,7 @@ Example:
     >>> ThreadPolicy.from_config(0)
     Traceback (most recent call last):
     ...
-    deltacl.errors.ConfigError: threads: expected an integer >= 1, null, or a mapping with keys ['default', 'selection'], got 0
+    deltacl.errors.ConfigError: threads: expected an integer >= 1, null, or a mapping with keys ['default', 'selection', 'filtering'], got 0
 """
 
 from __future__ import annotations
@@ -66,8 +75,11 @@ import torch
 from deltacl.errors import ConfigError
 
 #: The hot paths with their own count: ``default`` (the whole run: features, fit, update,
-#: prediction) and ``selection`` (each model-selection search).
-PATHS = ("default", "selection")
+#: prediction) and ``selection`` (each model-selection search) are torch thread counts;
+#: ``filtering`` is the recordings filtered at a time (see the module docstring).
+PATHS = ("default", "selection", "filtering")
+#: the paths :meth:`ThreadPolicy.applied` sets torch's count for
+TORCH_PATHS = ("default", "selection")
 DEFAULT_THREADS = 1
 
 
@@ -168,7 +180,10 @@ class ThreadPolicy:
         return self.counts[path]
 
     def applied(self, path: str = "default"):
-        """A context manager: ``count(path)`` torch threads and BLAS threads inside, the old counts restored after."""
+        """A context manager: ``count(path)`` torch threads and BLAS threads inside, the old counts
+        restored after; ``path`` one of :data:`TORCH_PATHS`."""
+        if path not in TORCH_PATHS:
+            raise ValueError(f"ThreadPolicy.applied: {path!r} is not a torch thread count; one of {list(TORCH_PATHS)}")
         return torch_and_blas_threads(self.count(path))
 
     def describe(self) -> dict[str, int | None]:

@@ -12,6 +12,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from conftest import TINY
 from deltacl.errors import ConfigError
 from deltacl.learners import RFRLSC, RLSC
 from deltacl.scenarios.run_folder import check_fingerprint, result_settings
@@ -32,14 +33,15 @@ def two_threads():
 @pytest.mark.parametrize(
     "node, counts",
     [
-        (1, {"default": 1, "selection": 1}),
-        (2, {"default": 2, "selection": 2}),
-        (None, {"default": None, "selection": None}),
-        ({"default": 1, "selection": None}, {"default": 1, "selection": 1}),
-        ({"default": 1, "selection": 2}, {"default": 1, "selection": 2}),
-        ({"selection": 2}, {"default": 1, "selection": 2}),
-        ({"default": None, "selection": 2}, {"default": None, "selection": 2}),
-        (OmegaConf.create({"default": 2, "selection": None}), {"default": 2, "selection": 2}),
+        (1, {"default": 1, "selection": 1, "filtering": 1}),
+        (2, {"default": 2, "selection": 2, "filtering": 2}),
+        (None, {"default": None, "selection": None, "filtering": None}),
+        ({"default": 1, "selection": None}, {"default": 1, "selection": 1, "filtering": 1}),
+        ({"default": 1, "selection": 2}, {"default": 1, "selection": 2, "filtering": 1}),
+        ({"selection": 2}, {"default": 1, "selection": 2, "filtering": 1}),
+        ({"default": None, "selection": 2}, {"default": None, "selection": 2, "filtering": None}),
+        ({"default": 1, "filtering": 3}, {"default": 1, "selection": 1, "filtering": 3}),
+        (OmegaConf.create({"default": 2, "selection": None}), {"default": 2, "selection": 2, "filtering": 2}),
     ],
 )
 def test_policy_from_config(node, counts):
@@ -50,7 +52,8 @@ def test_policy_from_config(node, counts):
 @pytest.mark.parametrize(
     "node, key",
     [(0, "threads"), (-1, "threads"), (True, "threads"), ("2", "threads"), (1.5, "threads"),
-     ({"default": 0}, "threads.default"), ({"selection": 0.5}, "threads.selection"), ({"features": 2}, "threads.features")],
+     ({"default": 0}, "threads.default"), ({"selection": 0.5}, "threads.selection"), ({"features": 2}, "threads.features"),
+     ({"filtering": 0}, "threads.filtering")],
 )
 def test_bad_policies_are_refused_naming_the_key(node, key):
     with pytest.raises(ConfigError) as caught:
@@ -72,7 +75,7 @@ def test_torch_threads_restores_on_error_and_none_leaves_the_count(two_threads):
 
 def test_default_config_is_one_thread_and_fills_the_selection(compose):
     study = build_study(compose(["+scenario=days", "selection=fast"]))
-    assert study.threads.describe() == {"default": 1, "selection": 1}
+    assert study.threads.describe() == {"default": 1, "selection": 1, "filtering": 2}
     assert study.selection.threads == 1
     assert build_study(compose(["+scenario=days", "selection=fast", "threads.selection=2"])).selection.threads == 2
     # an older config's selection.threads is an override that still works
@@ -92,7 +95,29 @@ def test_a_config_without_the_key_gets_the_default(compose):
     cfg = compose(["+scenario=days"])
     OmegaConf.set_struct(cfg, False)
     del cfg["threads"]
-    assert build_study(cfg).threads.describe() == {"default": 1, "selection": 1}
+    assert build_study(cfg).threads.describe() == {"default": 1, "selection": 1, "filtering": 1}
+    assert build_study(cfg).study_config().filter_workers == 1
+
+
+@pytest.mark.parametrize(
+    "overrides, workers",
+    [([], 2), (["threads=1"], 1), (["threads=3"], 3), (["threads=null"], 1), (["threads.filtering=null"], 1), (["threads.filtering=4"], 4)],
+)
+def test_the_filtering_count_reaches_the_chain(compose, monkeypatch, tmp_path, overrides, workers):
+    from deltacl.signal.chain import SignalChain
+
+    seen = []
+    features_of = SignalChain.features_of
+    monkeypatch.setattr(SignalChain, "features_of", lambda self, recs, w=1: seen.append(w) or features_of(self, recs, w))
+    study = build_study(compose(["+scenario=days", *TINY, "scenario.settings=[batch]", "logger=none", "checkpoints=false", "cache.features=false", *overrides]))
+    assert study.study_config().filter_workers == workers
+    study.run(tmp_path / "run", verbose=False)
+    assert seen == [workers]
+
+
+def test_applied_refuses_a_path_that_is_not_a_torch_count():
+    with pytest.raises(ValueError, match="'filtering' is not a torch thread count"):
+        ThreadPolicy().applied("filtering")
 
 
 def test_study_run_applies_the_policy_and_restores(compose, monkeypatch, tmp_path, two_threads):

@@ -64,6 +64,8 @@ class StudyConfig:
     base_params: dict = field(default_factory=dict)
     #: a :class:`~deltacl.signal.feature_cache.FeatureCache` (``None``: filter every recording)
     feature_cache: Any = None
+    #: recordings filtered at a time (``threads.filtering``: :meth:`~deltacl.signal.chain.SignalChain.features_of`)
+    filter_workers: int = 1
 
     @property
     def learner_name(self) -> str:
@@ -117,7 +119,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
     started = time.perf_counter()
     bar = tqdm(total=None, desc="days study", unit="stream", disable=not config.progress)
     for subject in subjects:
-        loaded = subject_features(dataset, subject, chain, config.feature_cache)  # days from the feature cache, or loaded
+        loaded = subject_features(dataset, subject, chain, config.feature_cache, config.filter_workers)  # days from the feature cache, or loaded
         recordings = loaded.infos
         check_days_consistent(recordings)
         n_classes = recordings[0].n_classes

@@ -85,7 +85,7 @@ class Study:
             the chain already), else ``None`` (read from the data, checked by :meth:`run`).
         threads: the torch thread count per hot path (``threads:``); :meth:`run` applies
             ``threads.count("default")`` around the whole run, the selection its ``selection``
-            count around each search.
+            count around each search; ``filtering`` recordings are filtered at a time.
     """
 
     config: DictConfig
@@ -115,7 +115,7 @@ class Study:
         return StudyConfig(
             learner_cls=self.learner_cls, norm_source=self.norm_source.value, seed=self.seed, progress=self.progress,
             checkpoints=self.checkpoints, selection=self.selection, base_params=dict(self.base_params),
-            feature_cache=self.feature_cache,
+            feature_cache=self.feature_cache, filter_workers=self.threads.count("filtering") or 1,
         )
 
     def run(self, run_dir: str | Path, on_accepted: Callable[[Path], None] | None = None, verbose: bool = True) -> dict:

@@ -20,8 +20,10 @@ Example:
 
 from __future__ import annotations
 
+import threading
 from collections import defaultdict
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -191,6 +193,16 @@ class SignalChain:
     def filter_for(self, fs: float, powerline: float | None) -> SOSFilter:
         return _cached_filter(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
 
+    def _compiled_filter_for(self, fs: float, powerline: float | None) -> SOSFilter:
+        """:meth:`filter_for`, compiled by TorchScript: what the offline chain runs. The compiled
+        block loop releases the GIL for a whole filter call (the eager one takes it at every
+        block), so recordings filtered in threads (:meth:`features_of`) run side by side; it is
+        also ~1.1x faster alone. Its results differ from the eager module's by rounding only
+        (TorchScript splits ``addmm`` into ``mm`` + ``add``: ~2e-14 relative)."""
+        key = (self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
+        with _COMPILE_LOCK:  # one compilation per filter, whichever thread asks first
+            return _compiled_filter(*key)
+
     def check(self, fs: float, powerline: float | None) -> None:
         """Raise the :class:`ConfigError` a recording at ``fs`` / ``powerline`` would meet, before any work."""
         _design(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), check_only=True)  # no scipy
@@ -258,7 +270,7 @@ class SignalChain:
         the arithmetic. A run is never split by channel: the recursion's Python loop runs once
         per block of samples, whatever the batch's width.
         """
-        filt = self.filter_for(recording.fs, recording.powerline)
+        filt = self._compiled_filter_for(recording.fs, recording.powerline)
         emg = recording.emg
         by_length: dict[int, list[int]] = defaultdict(list)
         runs = recording.runs()
@@ -282,6 +294,39 @@ class SignalChain:
                     yield batch_runs, filt.zero_phase(batch)
                 else:
                     yield batch_runs, filt.causal(batch, filt.initial_state(batch[0]))[0]
+
+    def features_of(self, recordings: Sequence[Recording], workers: int = 1) -> list[WindowFeatures]:
+        """:meth:`features` of every recording, in order, up to ``workers`` of them at a time.
+
+        The recordings are independent, so they are filtered in ``workers`` threads, each on
+        the caller's torch thread count (a new thread would otherwise take OpenMP's default,
+        one thread per core). The windows are the same whatever ``workers``; the first
+        recording (in order) that fails raises its error, and the recordings not yet started
+        are then cancelled. A run takes ``workers`` from ``threads.filtering``
+        (:mod:`deltacl.threads`); a DELTA subject's 6 days take 1.9x less wall time with 2 on a
+        quiet 2-core machine and no more with a busy process on one core (``python -m bench threads``).
+
+        >>> from deltacl.data.recording import Recording
+        >>> labels, reps = torch.tensor([0] * 4000 + [1] * 4000), torch.zeros(8000, dtype=torch.int64)
+        >>> recs = [Recording("S1", d, torch.randn(8000, 4), labels, reps, fs=2000.0, powerline=50.0,
+        ...                   class_names=("rest", "fist"), run_starts=(0, 4000)) for d in range(3)]
+        >>> chain = SignalChain()
+        >>> together = chain.features_of(recs, workers=2)
+        >>> all(torch.equal(a.features, chain.features(r).features) for a, r in zip(together, recs))
+        True
+        """
+        workers = int(workers)
+        if workers < 1:
+            raise ValueError(f"SignalChain.features_of: workers must be an integer >= 1, got {workers}")
+        if workers == 1 or len(recordings) <= 1:
+            return [self.features(rec) for rec in recordings]
+        torch_count = torch.get_num_threads()
+        pool = ThreadPoolExecutor(min(workers, len(recordings)), thread_name_prefix="deltacl-filter", initializer=torch.set_num_threads, initargs=(torch_count,))
+        try:
+            futures = [pool.submit(self.features, rec) for rec in recordings]
+            return [f.result() for f in futures]
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     def features(self, recording: Recording) -> WindowFeatures:
         """RMS windows of every segment of ``recording``, in segment order: ``(n_windows, channels)``."""
@@ -342,3 +387,11 @@ def _design(q: float | None, low: float, high: float | None, order: int, fs: flo
 @lru_cache(maxsize=16)
 def _cached_filter(q, low, high, order, fs, powerline, block) -> SOSFilter:
     return SOSFilter(_design(q, low, high, order, fs, powerline), block=block)
+
+
+_COMPILE_LOCK = threading.Lock()
+
+
+@lru_cache(maxsize=16)
+def _compiled_filter(q, low, high, order, fs, powerline, block) -> SOSFilter:
+    return torch.jit.script(_cached_filter(q, low, high, order, fs, powerline, block))

@@ -214,33 +214,35 @@ class SubjectDays:
     """One subject's days: ``infos`` at once, :meth:`windows` computed (and stored) on first call.
 
     A resumed run whose units of this subject are all done asks only ``infos`` and filters nothing.
+    ``workers``: recordings filtered at a time (:meth:`SignalChain.features_of`).
     """
 
     def __init__(self, infos: list[RecordingInfo], windows: list[WindowFeatures] | None = None, recordings: list[Recording] | None = None,
-                 chain: SignalChain | None = None, store: Any = None) -> None:
+                 chain: SignalChain | None = None, store: Any = None, workers: int = 1) -> None:
         self.infos, self._windows, self._recordings, self._chain, self._store = infos, windows, recordings, chain, store
+        self._workers = workers
 
     def windows(self) -> list[WindowFeatures]:
         """``(n_d, channels)`` float64 windows of every day (:meth:`SignalChain.features`)."""
         if self._windows is None:
             started = time.perf_counter()
-            self._windows = [self._chain.features(rec) for rec in self._recordings]
+            self._windows = self._chain.features_of(self._recordings, self._workers)
             self._recordings = None  # the raw EMG is no longer needed
             if self._store is not None:
                 self._store(self._windows, self.infos, time.perf_counter() - started)
         return self._windows
 
 
-def subject_features(dataset: Any, subject: str, chain: SignalChain, cache: FeatureCache | None) -> SubjectDays:
+def subject_features(dataset: Any, subject: str, chain: SignalChain, cache: FeatureCache | None, workers: int = 1) -> SubjectDays:
     """The days of ``subject``: from ``cache`` (no raw EMG read for a data set with ``day_files``)
-    or loaded, their windows computed when asked and then stored.
+    or loaded, their windows computed when asked (``workers`` recordings at a time) and then stored.
 
     ``cache=None``: load, compute when asked, store nothing. Without ``day_files`` on the data
     set, the key is the loaded recordings' content (see the module docstring).
     """
     if cache is None:
         recordings = dataset.load_subject(subject)
-        return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain)
+        return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain, workers=workers)
     started = time.perf_counter()
     before = _file_identity(dataset, subject, cache.dataset_config)
     if before is not None:
@@ -263,7 +265,7 @@ def subject_features(dataset: Any, subject: str, chain: SignalChain, cache: Feat
         if before is None or _file_identity(dataset, subject, cache.dataset_config) == before:  # unchanged while read
             cache.write(key, windows, infos)
 
-    return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain, store=store)
+    return SubjectDays([RecordingInfo.of(r) for r in recordings], recordings=recordings, chain=chain, store=store, workers=workers)
 
 
 def _count_hit(cache: FeatureCache, entry, started: float) -> SubjectDays:

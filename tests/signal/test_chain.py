@@ -225,3 +225,72 @@ def test_features_do_not_depend_on_the_batching(monkeypatch: pytest.MonkeyPatch,
     assert [s.label for s in rec.segments()] == [0, 1, 0, 1, 2, 2, 2]
     assert np.allclose(one.features.numpy(), expected, rtol=1e-9, atol=0)
     assert one.labels.tolist() == sum([[s.label] * n_windows(s.length, 200, 50) for s in rec.segments()], [])
+
+
+# -- several recordings at a time (SignalChain.features_of; threads.filtering) -------------
+def _days(n: int = 5) -> list:
+    return [make_recording(n_classes=2, n_repetitions=3, rep_samples=1200, fs=2000.0, day=d, seed=d) for d in range(n)]
+
+
+@pytest.mark.parametrize("mode", ["zero_phase", "causal"])
+def test_features_of_in_threads_equals_one_at_a_time_in_order(mode: str) -> None:
+    recs, chain = _days(), SignalChain(mode=mode)
+    alone = [chain.features(r) for r in recs]
+    for workers in (1, 2, 3, 8):
+        got = chain.features_of(recs, workers)
+        assert [g.source for g in got] == [r.source for r in recs]
+        for a, g in zip(alone, got, strict=True):
+            assert torch.equal(a.features, g.features) and torch.equal(a.labels, g.labels) and torch.equal(a.repetitions, g.repetitions)
+    assert chain.features_of([], 2) == []
+    with pytest.raises(ValueError, match="workers must be an integer >= 1, got 0"):
+        chain.features_of(recs, 0)
+
+
+def test_the_compiled_filter_equals_the_eager_one_to_rounding_and_scipy() -> None:
+    chain = SignalChain()
+    eager, compiled = chain.filter_for(2000.0, 50.0), chain._compiled_filter_for(2000.0, 50.0)
+    assert isinstance(compiled, torch.jit.ScriptModule) and compiled is chain._compiled_filter_for(2000.0, 50.0)  # compiled once
+    x = torch.randn(3000, 7, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    ref = scipy.signal.sosfiltfilt(eager.sos.numpy(), x.numpy(), axis=0)
+    for y in (eager.zero_phase(x), compiled.zero_phase(x)):
+        assert np.abs(y.numpy() - ref).max() <= 1e-12 * np.abs(ref).max()
+    assert torch.allclose(eager.zero_phase(x), compiled.zero_phase(x), rtol=0, atol=1e-13 * float(x.abs().max()))
+
+
+def test_features_of_raises_the_first_failing_recording_in_order() -> None:
+    """Day 1 fails after day 3 has failed: the error is still day 1's, as one at a time."""
+    import time
+
+    class SlowDayOne(SignalChain):
+        def features(self, recording):
+            if recording.day == 1:
+                time.sleep(0.3)
+            return super().features(recording)
+
+    recs = _days(4)
+    recs[1], recs[3] = (make_recording(n_classes=2, n_repetitions=3, rep_samples=300, fs=2000.0, day=d, seed=d) for d in (1, 3))  # 150 ms < the window
+    for workers in (1, 2, 4):
+        with pytest.raises(ConfigError, match="<test day 1>"):
+            SlowDayOne().features_of(recs, workers)
+
+
+@pytest.mark.parametrize("caller_threads", [1, 2])
+def test_features_of_workers_run_on_the_callers_torch_count(caller_threads: int) -> None:
+    """A new thread takes OpenMP's default count (one per core, or OMP_NUM_THREADS), not the
+    count torch was set to: each worker must set it (two counts, so no default passes both)."""
+    from threadpoolctl import threadpool_info
+
+    from deltacl.threads import torch_threads
+
+    seen: list[list[int]] = []
+
+    class CountingChain(SignalChain):
+        def features(self, recording):
+            seen.append([i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openmp"])
+            return super().features(recording)
+
+    with torch_threads(caller_threads):
+        CountingChain().features_of(_days(3), 2)
+    if not any(seen):
+        pytest.skip("no OpenMP runtime visible to threadpoolctl")
+    assert seen == [[caller_threads] * len(seen[0])] * 3
