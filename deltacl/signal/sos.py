@@ -109,11 +109,10 @@ class SOSFilter(nn.Module):
         self.register_buffer("observe", torch.from_numpy(observe))
         self.register_buffer("inject", torch.from_numpy(inject))
         self.register_buffer("powers", torch.from_numpy(powers))
-        # one full block: [y; s_new] = [O; A^N] s + [T; K] x  ((N + S, C)); block_map is both
-        # maps side by side, [[O, T], [A^N, K]] ((N + S, S + N)), for one product with [s; x]
-        self.register_buffer("block_state", torch.from_numpy(np.concatenate([observe, powers[block]])))
-        self.register_buffer("block_input", torch.from_numpy(np.concatenate([toeplitz, inject])))
-        self.register_buffer("block_map", torch.cat([self.block_state, self.block_input], dim=1))
+        # one full block: [y; s_new] = [O; A^N] s + [T; K] x  ((N + S, C)), as one product of
+        # block_map = [[O, T], [A^N, K]] ((N + S, S + N)) with [s; x]
+        block_map = np.block([[observe, toeplitz], [powers[block], inject]])
+        self.register_buffer("block_map", torch.from_numpy(block_map))
         self.register_buffer("steady_state", torch.from_numpy(_steady_state(a, b)))
         taps = 2 * self.n_sections + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
         self.padlen = 3 * taps
@@ -167,7 +166,9 @@ class SOSFilter(nn.Module):
         conjugated by the reversal ``J`` instead (``J T J``, ``J O``, ``K J``; ``A^N`` stays),
         and the blocks are taken from the end, so the short block is the first one.
         (Batching every block's ``[T; K] x`` into one product measured 1.5x slower on a DELTA
-        day: the extra pass over memory costs more than the per-block dispatch saves.)
+        day: the extra pass over memory costs more than the per-block dispatch saves. One
+        product of ``[s; x]`` is 1.25x faster compiled than ``addmm(mm(A^N, s), K, x)``, which
+        TorchScript splits into two products and an add.)
         """
         dtype = x.dtype
         full = self.block
@@ -179,19 +180,17 @@ class SOSFilter(nn.Module):
             toeplitz = torch.flip(toeplitz, [0, 1])
             observe = torch.flip(observe, [0])
             inject = torch.flip(inject, [1])
-            block_state = torch.cat([observe, powers[full]])
-            block_input = torch.cat([toeplitz, inject])
+            block_map = torch.cat([torch.cat([observe, powers[full]]), torch.cat([toeplitz, inject])], dim=1)
         else:
-            block_state = self.block_state.to(dtype)
-            block_input = self.block_input.to(dtype)
+            block_map = self.block_map.to(dtype)
         n = x.shape[0]
         done = 0
         while done < n:
             r = min(full, n - done)
             start = n - done - r if backward else done
             xb = x[start : start + r]
-            if r == full:  # as full_block: output and new state from two products
-                both = torch.addmm(torch.mm(block_state, state), block_input, xb)
+            if r == full:  # as full_block: output and new state from one product
+                both = torch.mm(block_map, torch.cat([state, xb]))
                 out[start : start + r] = both[:full]
                 state = both[full:]
             else:  # the reversed short block is the reversed corner of the forward maps
