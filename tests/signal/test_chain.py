@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -282,15 +284,16 @@ def test_features_of_workers_run_on_the_callers_torch_count(caller_threads: int)
 
     from deltacl.threads import torch_threads
 
+    torch_lib = Path(torch.__file__).parent  # torch's own OpenMP (scikit-learn may load a second one)
     seen: list[list[int]] = []
 
     class CountingChain(SignalChain):
         def features(self, recording):
-            seen.append([i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openmp"])
+            seen.append([i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openmp" and torch_lib in Path(i["filepath"]).parents])
             return super().features(recording)
 
     with torch_threads(caller_threads):
         CountingChain().features_of(_days(3), 2)
     if not any(seen):
-        pytest.skip("no OpenMP runtime visible to threadpoolctl")
+        pytest.skip("torch's OpenMP runtime is not visible to threadpoolctl")
     assert seen == [[caller_threads] * len(seen[0])] * 3
