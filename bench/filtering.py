@@ -4,8 +4,9 @@ One day of HD-sEMG: 280,000 samples x 64 channels float64 (140 s at 2 kHz), the 
 cascade (50 Hz notch Q = 30 + 4th-order Butterworth band-pass 20-500 Hz: 5 sections), filtered
 cold (no cache) by
 
-* ours: :meth:`deltacl.signal.sos.SOSFilter.zero_phase` (the path of ``SignalChain.features``
-  in zero-phase mode; block = 32, the chain's default) with 1 and 2 torch threads;
+* ours: :meth:`deltacl.signal.sos.SOSFilter.zero_phase` compiled by TorchScript (what
+  ``SignalChain.features`` runs in zero-phase mode; block = 32, the chain's default) with 1
+  and 2 torch threads, and the same module eager (Python) on 1 thread;
 * scipy: ``scipy.signal.sosfiltfilt(sos, x, axis=0)`` on the same array (single-threaded C);
 * the limit: one ``clone`` of the array (a read and a write of 143 MB) times the passes the
   method makes over it (odd extension, two filter passes, two flips, the final slice: ~6),
@@ -43,15 +44,22 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     rounds = repeats or (2 if quick else 5)
     n = SAMPLES // 4 if quick else SAMPLES
     chain = SignalChain()
-    filt = chain.filter_for(FS, POWERLINE)
-    sos = filt.sos.numpy()
+    eager = chain.filter_for(FS, POWERLINE)
+    filt = chain._compiled_filter_for(FS, POWERLINE)  # what the chain runs
+    sos = eager.sos.numpy()
     x = torch.randn(n, CHANNELS, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     xn = x.numpy()
     saved = torch.get_num_threads()
-    times: dict[str, list[float]] = {"ours, 1 thread": [], "ours, 2 threads": [], "scipy.signal.sosfiltfilt": [], "clone": []}
+    times: dict[str, list[float]] = {"ours, 1 thread": [], "ours, 2 threads": [], "ours eager, 1 thread": [], "scipy.signal.sosfiltfilt": [], "clone": []}
     ours = ref = None
+    for _ in range(2):  # TorchScript's first calls (of a shape) profile and optimize the graph
+        filt.zero_phase(x)
     try:
         for _ in range(rounds):
+            torch.set_num_threads(1)
+            start = time.perf_counter()
+            eager.zero_phase(x)
+            times["ours eager, 1 thread"].append(time.perf_counter() - start)
             for threads in (1, 2):
                 torch.set_num_threads(threads)
                 start = time.perf_counter()
@@ -71,13 +79,13 @@ def run(repeats: int | None = None, quick: bool = False) -> bool:
     floor = MEMORY_PASSES * _best(times["clone"])
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"zero-phase filtering, {n:,} x {CHANNELS} float64, {filt.n_sections} sections (notch + band-pass {chain.band_edges(FS)}), "
-        f"block {filt.block}, padlen {filt.padlen}; median of {rounds} interleaved rounds; load {load:.2f}"
+        f"zero-phase filtering, {n:,} x {CHANNELS} float64, {eager.n_sections} sections (notch + band-pass {chain.band_edges(FS)}), "
+        f"block {eager.block}, padlen {eager.padlen}; median of {rounds} interleaved rounds; load {load:.2f}"
     )
     head = ("method", "time", "vs scipy", "vs memory floor", "max rel diff", "target")
     rows = []
     passed = True
-    for name in ("ours, 1 thread", "ours, 2 threads", "scipy.signal.sosfiltfilt"):
+    for name in ("ours, 1 thread", "ours, 2 threads", "ours eager, 1 thread", "scipy.signal.sosfiltfilt"):
         t = _best(times[name])
         target = ""
         if name == "ours, 1 thread":

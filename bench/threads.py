@@ -9,6 +9,9 @@ The evidence behind the ``threads:`` default (:mod:`deltacl.threads`). Paths (DE
 * selection: ``selection=fast`` for RF-RLSC (8 x 8 grid, 5 folds; ``--quick``: 8 x 3) on the fast path;
 * filtering: the zero-phase chain on one 70 s block of 64 channels (a DELTA day has
   280,000 samples in 2 s clips; ``--quick``: 35 s);
+* a subject's days: ``SignalChain.features_of`` on the 6 DELTA-size days of synthetic P01,
+  where the count is ``threads.filtering`` (the recordings filtered at a
+  time, each on one torch thread), not a torch count;
 * MLP fit (20 epochs) and random forest fit (100 trees) on the 518 windows;
 * controller tick: the scripted controller's ``step`` (float32, median of 300 ticks).
 
@@ -121,9 +124,27 @@ def filtering(seconds: float) -> Callable[[], float]:
     from deltacl.signal.chain import SignalChain
 
     chain = SignalChain()
-    filt = chain.filter_for(2000.0, 50.0)
+    filt = chain._compiled_filter_for(2000.0, 50.0)  # what the chain runs
     x = torch.randn(int(2000 * seconds), 64, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     return _timer(lambda: filt.zero_phase(x))
+
+
+def subject_days() -> Callable[[], float]:
+    """``threads.filtering`` = the count under test (read inside ``torch_threads``), one torch thread each."""
+    from deltacl.data.synthetic import SyntheticDelta
+    from deltacl.signal.chain import SignalChain
+
+    recordings = SyntheticDelta().load_subject("P01")
+    chain = SignalChain()
+
+    def once() -> float:
+        workers = torch.get_num_threads()
+        with torch_threads(1):
+            start = time.perf_counter()
+            chain.features_of(recordings, workers)
+            return time.perf_counter() - start
+
+    return once
 
 
 def mlp_fit() -> Callable[[], float]:
@@ -171,6 +192,7 @@ def cases(quick: bool) -> dict[str, tuple[Case, int]]:
         "predict 2072 windows (RF-RLSC)": (predict_batch, 5 * few),
         f"selection=fast (RF-RLSC 8x{3 if quick else 8}, 5 folds)": (lambda: selection(quick), 1),  # 2 threads on a busy machine: ~80 s each
         f"zero-phase filter ({35 if quick else 70} s x 64 ch)": (lambda: filtering(35.0 if quick else 70.0), few),
+        "a subject's 6 days' features (count = threads.filtering)": (subject_days, 1 if quick else 3),
         "MLP fit (20 epochs)": (mlp_fit, 1 if quick else 2),
         "random forest fit (100 trees)": (forest_fit, 1 if quick else 3),
         "controller tick (scripted, float32)": (controller_tick, 300),
