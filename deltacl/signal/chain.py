@@ -197,8 +197,9 @@ class SignalChain:
         """:meth:`filter_for`, compiled by TorchScript: what the offline chain runs. The compiled
         block loop releases the GIL for a whole filter call (the eager one takes it at every
         block), so recordings filtered in threads (:meth:`features_of`) run side by side; it is
-        also ~1.1x faster alone. Its results differ from the eager module's by rounding only
-        (TorchScript splits ``addmm`` into ``mm`` + ``add``: ~2e-14 relative)."""
+        also ~1.4x faster alone. It runs the eager module's ops one for one (one product a block:
+        an ``addmm`` there would be split by TorchScript into two products and an add, and
+        round differently), so its numbers are the eager module's, bit for bit."""
         key = (self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
         with _COMPILE_LOCK:  # one compilation per filter, whichever thread asks first
             return _compiled_filter(*key)

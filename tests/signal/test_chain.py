@@ -248,15 +248,20 @@ def test_features_of_in_threads_equals_one_at_a_time_in_order(mode: str) -> None
         chain.features_of(recs, 0)
 
 
-def test_the_compiled_filter_equals_the_eager_one_to_rounding_and_scipy() -> None:
+@pytest.mark.parametrize("n", [3000, 3001, 4032])  # a short first/last block, or none
+def test_the_compiled_filter_gives_the_eager_numbers_bit_for_bit(n: int) -> None:
+    """The chain runs the compiled filter; the eager module (and the controller's block) the same
+    ops: cached features are the same whichever computed them."""
     chain = SignalChain()
     eager, compiled = chain.filter_for(2000.0, 50.0), chain._compiled_filter_for(2000.0, 50.0)
     assert isinstance(compiled, torch.jit.ScriptModule) and compiled is chain._compiled_filter_for(2000.0, 50.0)  # compiled once
-    x = torch.randn(3000, 7, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    x = torch.randn(n, 7, generator=torch.Generator().manual_seed(n), dtype=torch.float64)
     ref = scipy.signal.sosfiltfilt(eager.sos.numpy(), x.numpy(), axis=0)
-    for y in (eager.zero_phase(x), compiled.zero_phase(x)):
-        assert np.abs(y.numpy() - ref).max() <= 1e-12 * np.abs(ref).max()
-    assert torch.allclose(eager.zero_phase(x), compiled.zero_phase(x), rtol=0, atol=1e-13 * float(x.abs().max()))
+    for _ in range(3):  # TorchScript optimizes the graph after its first calls
+        y = compiled.zero_phase(x)
+        assert torch.equal(y, eager.zero_phase(x))
+        assert torch.equal(compiled.causal(x)[0], eager.causal(x)[0])
+    assert np.abs(y.numpy() - ref).max() <= 1e-12 * np.abs(ref).max()
 
 
 def test_features_of_raises_the_first_failing_recording_in_order() -> None:
