@@ -123,6 +123,12 @@ def repetition_seconds(labels: list[torch.Tensor], repetitions: list[torch.Tenso
     """
     spans = []
     for y, r in zip(labels, repetitions):
-        _, counts = torch.unique(torch.stack([y.long(), r.long()], dim=1), dim=0, return_counts=True)
-        spans.extend(((counts.double() - 1.0) * hop_ms + window_ms) / 1000.0)
-    return float(torch.stack(spans).mean()) if spans else float("nan")
+        if y.numel() == 0:
+            continue
+        y, r = y.long(), r.long()
+        # one integer per (class, repetition), ordered as the pairs: a 1-D unique (a sort), where
+        # torch.unique(dim=0) of the pairs took ~7 ms a DELTA day
+        low = int(r.min())
+        _, counts = torch.unique((y - int(y.min())) * (int(r.max()) - low + 1) + (r - low), return_counts=True)
+        spans.append(((counts.double() - 1.0) * hop_ms + window_ms) / 1000.0)
+    return float(torch.cat(spans).mean()) if spans else float("nan")

@@ -180,8 +180,7 @@ def _run_study(dataset, chain, make_learner, scenario, run_dir: Path, config: St
                 logger.log_stream(config.learner_name, setting, subject, order_name(order), first.matrix, list(order))
             bar.update(1)
     bar.close()
-    store.consolidate()
-    rows = store.rows()
+    _, rows = store.consolidate_and_rows()
     hparams = hyperparameters_from_rows(rows)
     summary = run_summary(rows, config, chain, scenario, hparams, stored_timings(run_dir, store), time.perf_counter() - started)
     summary["quarantined_parts"] = [str(path) for path, _ in store.quarantined]  # corrupt parts found and recomputed

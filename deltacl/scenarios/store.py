@@ -42,6 +42,7 @@ import math
 import os
 import warnings
 from dataclasses import MISSING, dataclass, field, fields, make_dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
@@ -330,11 +331,16 @@ def _check_pseudo_labels(path: Path, line: int, row: dict[str, str]) -> None:
 def _units_of(row: dict[str, str]) -> tuple[str, ...]:
     """Part file names a row may live in: its order's own, or its first day's group (``first<d>``),
     each plain or with the row's later budget (``later<j>``)."""
+    return _unit_names_of(row["subject"], row["order"], row["setting"], row["learner"], row["later_repetitions"])
+
+
+@lru_cache(maxsize=4096)  # a part's rows share their unit: one escape and format per unit, not per row
+def _unit_names_of(subject: str, order: str, setting: str, learner: str, later: str) -> tuple[str, ...]:
     from deltacl.scenarios.budget import tag
 
-    own, group = unit_names(row["order"])
-    budgets = ("", tag(int(row["later_repetitions"])))
-    return tuple(UnitKey(row["subject"], name, row["setting"], row["learner"], b).filename() for name in (own, group) for b in budgets)
+    own, group = unit_names(order)
+    budgets = ("", tag(int(later)))
+    return tuple(UnitKey(subject, name, setting, learner, b).filename() for name in (own, group) for b in budgets)
 
 
 class ResultStore:
@@ -389,12 +395,20 @@ class ResultStore:
         An existing ``results.csv`` that fails :func:`check_rows` is reported (a warning) and
         replaced, never appended to.
         """
+        return self._consolidate(self._checked_rows())
+
+    def consolidate_and_rows(self) -> tuple[Path, list[ResultRow]]:
+        """:meth:`consolidate` and :meth:`rows` from one read of the parts (what a finished run needs)."""
+        checked = self._checked_rows()
+        return self._consolidate(checked), [ResultRow.from_csv_dict(row) for row in checked]
+
+    def _consolidate(self, rows: list[dict[str, str]]) -> Path:
+        """``results.csv`` from the parts' checked text rows (their exact values)."""
         path = self.run_dir / "results.csv"
-        rows = self._checked_rows()  # the parts' text as written: results.csv keeps their exact values
         if path.is_file():
             try:
                 check_rows(path)
             except DataFormatError as exc:
-                warnings.warn(f"{exc}; rewritten from the {len(list(self.parts.glob('*.csv')))} parts in {self.parts}", stacklevel=2)
+                warnings.warn(f"{exc}; rewritten from the {len(list(self.parts.glob('*.csv')))} parts in {self.parts}", stacklevel=3)
         atomic_write_text(path, rows_to_csv(rows))
         return path

@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import make_recording
 from deltacl.errors import ConfigError
@@ -220,3 +222,23 @@ def test_every_setting_runs_a_day_without_recording(tmp_path):
     assert json.loads(timings.read_text())["learned_windows"] > 0  # the days without a recording still learn their stream
     with pytest.raises(ConfigError, match="scenario.memory_days"):
         DaysScenario({"first": 2, "later": [0]}, memory_days=2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.integers(-2, 9), st.integers(0, 12)), max_size=60), min_size=1, max_size=4),
+       st.sampled_from([(200.0, 50.0), (150.0, 25.0), (100.0, 100.0)]))
+def test_repetition_seconds_is_the_mean_span_of_every_class_repetition(days, window_hop):
+    """Against a count of the (day, class, repetition) triples written separately."""
+    from collections import Counter
+
+    from deltacl.scenarios.budget import repetition_seconds
+
+    window, hop = window_hop
+    labels = [torch.tensor([y for y, _ in day], dtype=torch.int64) for day in days]
+    reps = [torch.tensor([r for _, r in day], dtype=torch.int64) for day in days]
+    spans = [((n - 1) * hop + window) / 1000.0 for day in days for n in Counter(day).values()]
+    got = repetition_seconds(labels, reps, window, hop)
+    if not spans:
+        assert math.isnan(got)
+    else:
+        assert got == pytest.approx(sum(spans) / len(spans), rel=1e-12)

@@ -71,3 +71,36 @@ def test_a_bad_number_is_refused_naming_its_column(tmp_path, column, text):
     path.write_text(header + "\n" + buf.getvalue())
     with pytest.raises(DataFormatError, match=f"line 2: {column}"):
         check_rows(path)
+
+
+def test_consolidate_and_rows_reads_the_parts_once_and_equals_both_calls(tmp_path, monkeypatch):
+    import deltacl.scenarios.store as store_module
+
+    facts = StreamFacts("P 1", "rlsc", 3, "frozen", "causal", 200.0, 50.0, 7)
+    store = ResultStore(tmp_path)
+    for order, (group,) in (("1-0", order_groups([(1, 0)])), ("0-1", order_groups([(0, 1)]))):
+        rows = [facts.row(order=order, setting="incremental", update_rule="exact", step=s, trained_day=0, day=1, day_position=0,
+                          test_repetition=2, accuracy=0.25 * s, n_windows=10, hyperparameters='{"lam": 0.1}') for s in range(3)]
+        store.write(UnitKey("P 1", group.name, "incremental", "rlsc"), rows)
+    reads = []
+    check = store_module.check_rows
+    monkeypatch.setattr(store_module, "check_rows", lambda path, unit=None: reads.append(path.name) or check(path, unit))
+    path, rows = store.consolidate_and_rows()
+    assert sorted(reads) == sorted(p.name for p in store.parts.glob("*.csv"))  # each part once, no results.csv yet
+    text = path.read_text()
+    assert rows == store.rows() and len(rows) == 6
+    assert store.consolidate() == path and path.read_text() == text
+
+
+def test_a_row_is_checked_against_its_own_unit_whatever_was_checked_before(tmp_path):
+    """The unit names of a row are cached per unit: a row of another unit in a part is still refused."""
+    facts = StreamFacts("P01", "rlsc", 3, "frozen", "causal", 200.0, 50.0, 7)
+    kw = dict(setting="batch", update_rule="none", step=0, trained_day=0, day=0, day_position=0, test_repetition=2, accuracy=0.5,
+              n_windows=10, hyperparameters="{}")
+    good, stray = facts.row(order="0-1", **kw), facts.row(order="1-0", **kw)
+    path = tmp_path / UnitKey("P01", "0-1", "batch", "rlsc").filename()
+    path.write_text(rows_to_csv([good, good]))
+    assert len(check_rows(path, path.name)) == 2
+    path.write_text(rows_to_csv([good, stray]))
+    with pytest.raises(DataFormatError, match="line 3"):
+        check_rows(path, path.name)
