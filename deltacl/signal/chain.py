@@ -316,9 +316,8 @@ class SignalChain:
         >>> all(torch.equal(a.features, chain.features(r).features) for a, r in zip(together, recs))
         True
         """
-        workers = int(workers)
-        if workers < 1:
-            raise ValueError(f"SignalChain.features_of: workers must be an integer >= 1, got {workers}")
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"SignalChain.features_of: workers must be an integer >= 1, got {workers!r}")
         if workers == 1 or len(recordings) <= 1:
             return [self.features(rec) for rec in recordings]
         torch_count = torch.get_num_threads()

@@ -244,8 +244,17 @@ def test_features_of_in_threads_equals_one_at_a_time_in_order(mode: str) -> None
         for a, g in zip(alone, got, strict=True):
             assert torch.equal(a.features, g.features) and torch.equal(a.labels, g.labels) and torch.equal(a.repetitions, g.repetitions)
     assert chain.features_of([], 2) == []
-    with pytest.raises(ValueError, match="workers must be an integer >= 1, got 0"):
-        chain.features_of(recs, 0)
+    for bad in (0, 2.5, True, "2"):
+        with pytest.raises(ValueError, match=f"workers must be an integer >= 1, got {bad!r}"):
+            chain.features_of(recs, bad)
+
+
+def test_features_of_recordings_at_two_rates_compiles_each_filter_once() -> None:
+    recs = [make_recording(n_classes=2, n_repetitions=3, rep_samples=1200, fs=fs, day=d, seed=d) for d, fs in enumerate([2000.0, 1000.0] * 3)]
+    chain = SignalChain(band_high=450.0)
+    got = chain.features_of(recs, 3)
+    assert all(torch.equal(g.features, chain.features(r).features) for g, r in zip(got, recs, strict=True))
+    assert chain._compiled_filter_for(1000.0, 50.0) is not chain._compiled_filter_for(2000.0, 50.0)
 
 
 @pytest.mark.parametrize("n", [3000, 3001, 4032])  # a short first/last block, or none
