@@ -15,7 +15,7 @@ progress: true     # progress bar while running
 threads:           # torch intra-op threads per hot path (deltacl/threads.py; evidence: python -m bench threads)
   default: 1       # the whole run: filtering, fit, update, prediction; null = torch's own setting (OMP_NUM_THREADS)
   selection: null  # each model-selection search; null = as default (a selection config's own `threads` overrides both)
-  filtering: 2     # recordings of a subject filtered at a time, each on `default` torch threads; null = as default
+  filtering: 2     # recordings of a subject filtered at a time, each on one torch thread; null = as default
 checkpoints: true  # final model of every stream under <run folder>/checkpoints
 export:            # TorchScript controller(s) at the end of the run (needs checkpoints)
   enabled: false   # true: <run folder>/controllers/<checkpoint name>.pt for each stream of `setting`

@@ -8,13 +8,14 @@ region, 10-100x slower (``python -m bench threads``
 measures each path with 1 and 2 threads, idle and contended; the README has the table).
 So the default is one torch thread for everything; ``threads: N`` (``N >= 1``) changes it.
 
-One path is not a torch count: ``filtering``, the recordings of a subject filtered at a time,
-each in its own Python thread on the ``default`` torch count
-(:meth:`deltacl.signal.chain.SignalChain.features_of`). Threads that share no parallel region
-do not wait for each other, so a busy core only slows them to one core's pace: the shipped
-config filters 2 recordings at a time (a DELTA subject's 6 days: 1.9x faster on a quiet 2-core
-machine, no slower beside a busy process; ``python -m bench threads``). ``threads: N`` filters
-N at a time; ``threads: null`` one at a time.
+One path is not a torch count: ``filtering``, the recordings of a subject filtered at a time
+(:meth:`deltacl.signal.chain.SignalChain.features_of`), each in its own Python thread on one
+torch thread (so ``N`` of them use ``N`` threads, never ``N x default``). Threads that share no
+parallel region do not wait for each other, so a busy core only slows them to one core's pace:
+the shipped config filters 2 recordings at a time (a DELTA subject's 6 days: 1.95x faster on a
+quiet 2-core machine, and faster than one at a time beside a busy process; ``python -m bench
+threads``). ``threads: N`` filters N at a time; ``threads: null`` one at a time (on torch's
+count).
 
 The config key (``conf/config.yaml``):
 
@@ -23,7 +24,7 @@ The config key (``conf/config.yaml``):
   keys take ``default``).
 * ``threads: null`` — leave torch's setting alone (what the process was started with, e.g.
   ``OMP_NUM_THREADS``).
-* on the command line: ``threads=2``, ``threads.selection=2``, ``threads=null``.
+* on the command line: ``threads=2``, ``threads.selection=2``, ``threads.filtering=1``, ``threads=null``.
 * ``selection.threads`` (older configs) still works: a number there overrides the policy's
   ``selection`` count for that selection; the shipped selection configs leave it ``null``.
 
@@ -31,8 +32,9 @@ What it touches, and when: :meth:`ThreadPolicy.applied` calls ``torch.set_num_th
 entry and restores the previous count on exit, and limits the BLAS that NumPy / SciPy load
 to the same count (``threadpoolctl``; deltacl's streaming update calls SciPy's ``dsymv``). :meth:`deltacl.scenarios.study.Study.run`
 applies ``default`` around the whole run, and the model selection applies ``selection``
-around each search (restored after). Nothing else in the library changes thread state, with
-one exception: a learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly
+around each search (restored after). :meth:`~deltacl.signal.chain.SignalChain.features_of`'s
+worker threads (``filtering > 1``) set their own torch count to one, and end with the call.
+Nothing else in the library changes thread state, with one exception: a learner's ``fit`` / ``update`` / ``learn_one`` / ``predict`` called directly
 runs with the caller's torch setting (call ``torch.set_num_threads(1)`` yourself, or use
 ``with ThreadPolicy().applied():``), but the first ``learn_one`` of a process, whose mat-vec is
 SciPy's ``dsymv`` (:func:`deltacl.learners.cholesky.symmetric_mv`), sets the loaded BLAS

@@ -123,6 +123,8 @@ def repetition_seconds(labels: list[torch.Tensor], repetitions: list[torch.Tenso
     """
     spans = []
     for y, r in zip(labels, repetitions):
+        if y.shape != r.shape or y.ndim != 1:
+            raise ValueError(f"repetition_seconds: labels and repetitions must be 1-D of one length, got {tuple(y.shape)} and {tuple(r.shape)}")
         if y.numel() == 0:
             continue
         y, r = y.long(), r.long()

@@ -21,6 +21,7 @@ Example:
 from __future__ import annotations
 
 import threading
+import warnings
 from collections import defaultdict
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -204,6 +205,9 @@ class SignalChain:
         with _COMPILE_LOCK:  # one compilation per filter, whichever thread asks first
             return _compiled_filter(*key)
 
+    # Without TorchScript (a torch that lacks it, or PYTORCH_JIT=0) the eager module runs: the
+    # same numbers, with the GIL held between blocks (recordings in threads gain ~5 %).
+
     def check(self, fs: float, powerline: float | None) -> None:
         """Raise the :class:`ConfigError` a recording at ``fs`` / ``powerline`` would meet, before any work."""
         _design(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), check_only=True)  # no scipy
@@ -299,13 +303,17 @@ class SignalChain:
     def features_of(self, recordings: Sequence[Recording], workers: int = 1) -> list[WindowFeatures]:
         """:meth:`features` of every recording, in order, up to ``workers`` of them at a time.
 
-        The recordings are independent, so they are filtered in ``workers`` threads, each on
-        the caller's torch thread count (a new thread would otherwise take OpenMP's default,
-        one thread per core). The windows are the same whatever ``workers``; the first
-        recording (in order) that fails raises its error, and the recordings not yet started
-        are then cancelled. A run takes ``workers`` from ``threads.filtering``
-        (:mod:`deltacl.threads`); a DELTA subject's 6 days take 1.9x less wall time with 2 on a
-        quiet 2-core machine and no more with a busy process on one core (``python -m bench threads``).
+        The recordings are independent, so with ``workers > 1`` they are filtered in that many
+        threads, each on ONE torch thread: the parallelism is the workers', and ``workers``
+        threads each running a torch team of their own would oversubscribe the cores (each sets
+        its count: a new thread would otherwise take OpenMP's default, one thread per core).
+        ``workers = 1`` runs here on the caller's count. The windows are the same whatever
+        ``workers``; the first recording (in order) that fails raises its error, the recordings
+        not yet started are cancelled, and those already running are waited for (a Ctrl-C too
+        waits for them: at most one recording each). A run takes ``workers`` from
+        ``threads.filtering`` (:mod:`deltacl.threads`); a DELTA subject's 6 days take 1.95x less
+        wall time with 2 on a quiet 2-core machine, and less than one at a time beside a busy
+        process (``python -m bench threads``).
 
         >>> from deltacl.data.recording import Recording
         >>> labels, reps = torch.tensor([0] * 4000 + [1] * 4000), torch.zeros(8000, dtype=torch.int64)
@@ -320,8 +328,7 @@ class SignalChain:
             raise ValueError(f"SignalChain.features_of: workers must be an integer >= 1, got {workers!r}")
         if workers == 1 or len(recordings) <= 1:
             return [self.features(rec) for rec in recordings]
-        torch_count = torch.get_num_threads()
-        pool = ThreadPoolExecutor(min(workers, len(recordings)), thread_name_prefix="deltacl-filter", initializer=torch.set_num_threads, initargs=(torch_count,))
+        pool = ThreadPoolExecutor(min(workers, len(recordings)), thread_name_prefix=WORKER_PREFIX, initializer=torch.set_num_threads, initargs=(1,))
         try:
             futures = [pool.submit(self.features, rec) for rec in recordings]
             return [f.result() for f in futures]
@@ -392,6 +399,17 @@ def _cached_filter(q, low, high, order, fs, powerline, block) -> SOSFilter:
 _COMPILE_LOCK = threading.Lock()
 
 
+#: the name prefix of :meth:`SignalChain.features_of`'s worker threads
+WORKER_PREFIX = "deltacl-filter"
+
+
 @lru_cache(maxsize=16)
 def _compiled_filter(q, low, high, order, fs, powerline, block) -> SOSFilter:
-    return torch.jit.script(_cached_filter(q, low, high, order, fs, powerline, block))
+    eager = _cached_filter(q, low, high, order, fs, powerline, block)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "`torch.jit.script` is deprecated", DeprecationWarning)
+            return torch.jit.script(eager)
+    except Exception as exc:  # noqa: BLE001 - any TorchScript failure: the eager module is the same arithmetic
+        warnings.warn(f"the offline filter runs eagerly (TorchScript could not compile it: {exc}); same numbers, slower in threads", RuntimeWarning, stacklevel=2)
+        return eager

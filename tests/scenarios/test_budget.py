@@ -242,3 +242,10 @@ def test_repetition_seconds_is_the_mean_span_of_every_class_repetition(days, win
         assert math.isnan(got)
     else:
         assert got == pytest.approx(sum(spans) / len(spans), rel=1e-12)
+
+
+def test_repetition_seconds_refuses_labels_and_repetitions_of_other_lengths():
+    from deltacl.scenarios.budget import repetition_seconds
+
+    with pytest.raises(ValueError, match=r"one length, got \(3,\) and \(1,\)"):
+        repetition_seconds([torch.tensor([0, 0, 1])], [torch.tensor([0])], 200.0, 50.0)

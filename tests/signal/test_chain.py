@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -290,24 +291,75 @@ def test_features_of_raises_the_first_failing_recording_in_order() -> None:
             SlowDayOne().features_of(recs, workers)
 
 
-@pytest.mark.parametrize("caller_threads", [1, 2])
-def test_features_of_workers_run_on_the_callers_torch_count(caller_threads: int) -> None:
-    """A new thread takes OpenMP's default count (one per core, or OMP_NUM_THREADS), not the
-    count torch was set to: each worker must set it (two counts, so no default passes both)."""
-    from threadpoolctl import threadpool_info
+def test_features_of_runs_in_worker_threads_on_one_torch_thread_each_and_cancels_on_failure() -> None:
+    import threading
+    import time
 
+    from deltacl.signal.chain import WORKER_PREFIX
     from deltacl.threads import torch_threads
 
-    torch_lib = Path(torch.__file__).parent  # torch's own OpenMP (scikit-learn may load a second one)
-    seen: list[list[int]] = []
+    ran: list[tuple[int, str, int]] = []
 
-    class CountingChain(SignalChain):
+    class SlowChain(SignalChain):
         def features(self, recording):
-            seen.append([i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openmp" and torch_lib in Path(i["filepath"]).parents])
+            ran.append((recording.day, threading.current_thread().name, torch.get_num_threads()))
+            if recording.day == 0:
+                raise RuntimeError("day 0 is broken")
+            time.sleep(0.3)  # the others are slow: the failure is seen while they run
             return super().features(recording)
 
-    with torch_threads(caller_threads):
-        CountingChain().features_of(_days(3), 2)
+    with torch_threads(2), pytest.raises(RuntimeError, match="day 0 is broken"):
+        SlowChain().features_of(_days(6), 2)
+    assert all(name.startswith(WORKER_PREFIX) and count == 1 for _, name, count in ran)
+    assert len(ran) <= 3, f"recordings not yet started when day 0 failed must be cancelled: ran {sorted(d for d, _, _ in ran)}"
+
+
+def test_the_worker_threads_openmp_teams_are_one_thread_whatever_the_default() -> None:
+    """A new thread takes OpenMP's default count (OMP_NUM_THREADS, else one per core), not
+    torch's: each worker must set it. In a process whose default is 2 and whose caller runs 2."""
+    import subprocess
+    import sys
+
+    code = (
+        "import torch\n"
+        "from pathlib import Path\n"
+        "from threadpoolctl import threadpool_info\n"
+        "from conftest import make_recording\n"
+        "from deltacl.signal.chain import SignalChain\n"
+        "lib = Path(torch.__file__).parent\n"
+        "seen = []\n"
+        "class C(SignalChain):\n"
+        "    def features(self, r):\n"
+        "        seen.append([i['num_threads'] for i in threadpool_info() if i['internal_api'] == 'openmp' and lib in Path(i['filepath']).parents])\n"
+        "        return super().features(r)\n"
+        "torch.set_num_threads(2)\n"
+        "C().features_of([make_recording(fs=2000.0, rep_samples=1200, day=d) for d in range(3)], 2)\n"
+        "print(seen)\n"
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "2"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    seen = eval(out.stdout.strip().splitlines()[-1])
     if not any(seen):
         pytest.skip("torch's OpenMP runtime is not visible to threadpoolctl")
-    assert seen == [[caller_threads] * len(seen[0])] * 3
+    assert seen == [[1]] * 3
+
+
+def test_without_torchscript_the_eager_filter_runs_with_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
+    import deltacl.signal.chain as chain_module
+
+    recs, chain = _days(2), SignalChain()
+    expected = [chain.features(r).features for r in recs]
+
+    def no_torchscript(module):
+        raise RuntimeError("TorchScript is not available")
+
+    chain_module._compiled_filter.cache_clear()
+    monkeypatch.setattr(torch.jit, "script", no_torchscript)
+    try:
+        with pytest.warns(RuntimeWarning, match="runs eagerly .*TorchScript is not available"):
+            got = chain.features_of(recs, 2)
+        assert not isinstance(chain._compiled_filter_for(2000.0, 50.0), torch.jit.ScriptModule)
+    finally:
+        chain_module._compiled_filter.cache_clear()  # the next caller compiles again
+    assert all(torch.equal(g.features, e) for g, e in zip(got, expected, strict=True))
