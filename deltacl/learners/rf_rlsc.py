@@ -19,7 +19,7 @@ from torch import nn
 from deltacl.learners.random_features import RandomFourierFeatures
 from deltacl.learners.hyperparameters import integer, positive
 from deltacl.learners.numpy_views import views
-from deltacl.learners.rlsc import RLSC
+from deltacl.learners.rlsc import RLSC, numpy_sample
 
 
 class RFRLSC(RLSC):
@@ -61,16 +61,21 @@ class RFRLSC(RLSC):
     def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
         if self.fit_intercept:
             return super()._transform_one(x)
-        if x.dtype not in (torch.float32, torch.float64) or x.requires_grad or x.device.type != "cpu":
+        if not numpy_sample(x):
             return self.feature_map.one(x.to(torch.float64))  # e.g. bfloat16, which numpy lacks
+        return torch.from_numpy(self._transform_one_array(x.numpy()))
+
+    def _transform_one_array(self, x: np.ndarray) -> np.ndarray | None:
+        if self.fit_intercept:
+            return None
         # numpy on cached views of omega and phase: 3 calls, ~15 us, where the module's
         # addmv + cos_ + mul_ and its attribute lookups take ~50 us on a 2.25 GHz core
         omega, phase, scale = self._feature_arrays()
-        phi = x.numpy().astype(np.float64, copy=False) @ omega
+        phi = x.astype(np.float64, copy=False) @ omega
         phi += phase
         np.cos(phi, out=phi)
         phi *= scale
-        return torch.from_numpy(phi)
+        return phi
 
     def _feature_arrays(self) -> tuple[np.ndarray, np.ndarray, float]:
         """``(omega (d, M), phase (M,), sqrt(2 / M))``, the first two numpy views re-made when the

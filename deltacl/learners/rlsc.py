@@ -40,6 +40,12 @@ from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, _scip
 _F64 = torch.float64
 
 
+def numpy_sample(x: torch.Tensor) -> bool:
+    """Whether ``learn_one`` can read ``x`` as a numpy view: CPU float32 / float64 (numpy has no
+    bfloat16), no autograd, no lazy negation (``torch._neg_view``: ``numpy()`` refuses it)."""
+    return x.dtype in (torch.float32, torch.float64) and not x.requires_grad and x.device.type == "cpu" and not x.is_neg()
+
+
 class BiasFeature(nn.Module):
     """TorchScript-able ``(n, m) -> (n, m + 1)``: the features with a constant 1 appended.
 
@@ -239,18 +245,30 @@ class RLSC(Learner):
         fold every :attr:`fold_every` samples); the weights are ready to predict on return.
         """
         label = self._check_label(y)
-        self._check_sample(x)
+        xa = self._check_sample(x)
         if self._deferred is None:  # not `self.factor`: reading it folds the buffer
             self.reset(x.shape[0])
-        self._learn_one(self._transform_one(x), label)
+        # numpy end to end when the sample and the map allow it: no tensor <-> array round trips
+        phi = self._transform_one_array(xa) if xa is not None and isinstance(self._deferred, EagerDeferredFactor) else None
+        if phi is not None:
+            self._learn_one_array(phi, label, self.forgetting)
+        else:
+            self._learn_one(self._transform_one(x), label)
         return self
 
     def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
         """:meth:`transform` of one sample ``x: (d,)`` -> ``(m,)``."""
         return self.transform(x[None])[0]
 
-    def _check_sample(self, x: torch.Tensor) -> None:
-        """The checks of ``_check_x`` for one sample ``x: (d,)``, at a per-sample cost."""
+    def _transform_one_array(self, x: np.ndarray) -> np.ndarray | None:
+        """:meth:`_transform_one` of a float32 / float64 sample array as a float64 array, or ``None``
+        where this learner has no numpy form (:meth:`learn_one` then takes the torch path)."""
+        return None
+
+    def _check_sample(self, x: torch.Tensor) -> np.ndarray | None:
+        """The checks of ``_check_x`` for one sample ``x: (d,)``, at a per-sample cost. Returns
+        ``x`` as a numpy view when it is a CPU float32 / float64 tensor without autograd (the
+        input of :meth:`learn_one`'s numpy path), else ``None``."""
         name = type(self).__name__
         if not isinstance(x, torch.Tensor):
             raise TypeError(f"{name}: x must be a torch.Tensor, got {type(x).__name__}")
@@ -263,8 +281,13 @@ class RLSC(Learner):
         if self.n_features is not None and x.shape[0] != self.n_features:
             raise ValueError(f"{name}: x has {x.shape[0]} features, the model was fitted on {self.n_features}")
         # one reduction instead of isfinite().all(); a finite sum proves every entry finite
-        if not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
+        xa = x.numpy() if numpy_sample(x) else None
+        if xa is not None:
+            if not math.isfinite(float(xa.sum())) and not bool(np.isfinite(xa).all()):
+                raise ValueError(f"{name}: x contains NaN or Inf")
+        elif not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
             raise ValueError(f"{name}: x contains NaN or Inf")
+        return xa
 
     def _learn_block(self, phi: torch.Tensor, y: torch.Tensor) -> None:
         """Small block ``phi: (k, m)`` sample by sample; forgetting applied once for the block."""
@@ -281,24 +304,31 @@ class RLSC(Learner):
         beta = self.forgetting if beta is None else beta
         deferred = self._deferred
         if phi.dtype == _F64 and isinstance(deferred, EagerDeferredFactor):
-            # numpy on cached views (EagerDeferredFactor says why): 4 calls instead of 6 torch ops
-            p = phi.numpy()
-            gain = deferred.push_array(p, beta)  # first: it raises before any state changes
-            column = self._column(y)
-            if beta != 1.0:
-                self.targets.mul_(beta)
-            targets, weights = self._arrays()
-            targets[:, column] += p
-            _rank_one_update(weights, gain, p @ weights)  # W -= gain (phi^T W), in place
-            weights[:, column] += gain
-        else:
-            gain = deferred.push(phi, beta)
-            column = self._column(y)
-            if beta != 1.0:
-                self.targets.mul_(beta)
-            self.targets[:, column].add_(phi)
-            self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
-            self.weights[:, column].add_(gain)
+            self._learn_one_array(phi.numpy(), y, beta)
+            return
+        gain = deferred.push(phi, beta)
+        column = self._column(y)
+        if beta != 1.0:
+            self.targets.mul_(beta)
+        self.targets[:, column].add_(phi)
+        self.weights.addr_(gain, torch.mv(self.weights.T, phi), alpha=-1.0)
+        self.weights[:, column].add_(gain)
+        self.n_seen += 1
+        if deferred.full():
+            self._fold()
+
+    def _learn_one_array(self, p: np.ndarray, y: int, beta: float) -> None:
+        """:meth:`_learn_one` of a float64 ``p: (m,)`` array with the :class:`EagerDeferredFactor`:
+        numpy on cached views (that class says why), 4 calls instead of 6 torch ops."""
+        deferred = self._deferred
+        gain = deferred.push_array(p, beta)  # first: it raises before any state changes
+        column = self._column(y)
+        if beta != 1.0:
+            self.targets.mul_(beta)
+        targets, weights = self._arrays()
+        targets[:, column] += p
+        _rank_one_update(weights, gain, p @ weights)  # W -= gain (phi^T W), in place
+        weights[:, column] += gain
         self.n_seen += 1
         if deferred.full():
             self._fold()

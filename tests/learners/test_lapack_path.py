@@ -214,3 +214,38 @@ def test_rf_rlsc_learn_one_takes_dtypes_numpy_lacks(dtype):
         model.learn_one(x[i], int(y[i]))
     want = RFRLSC(lam=0.1, gamma=0.5, n_features=16, seed=0).fit(x, y).weights
     assert torch.allclose(model.weights, want, rtol=0, atol=1e-10)
+
+
+def test_rf_rlsc_learn_one_runs_numpy_end_to_end_and_equals_the_torch_path(monkeypatch):
+    """learn_one's numpy path (the sample array mapped and learned without a tensor round trip)
+    against the same stream through _learn_one's tensors: the same weights."""
+    from deltacl.learners import RFRLSC
+
+    g = torch.Generator().manual_seed(11)
+    x, y = torch.rand(200, 6, generator=g, dtype=F64), torch.randint(0, 4, (200,), generator=g)
+    fast, slow = (RFRLSC(lam=0.1, gamma=0.5, n_features=48, seed=2).fit(x[:30], y[:30]) for _ in range(2))
+    fast.fold_every = slow.fold_every = 40
+    tensor_maps = []
+    transform_one = RFRLSC._transform_one
+    monkeypatch.setattr(RFRLSC, "_transform_one", lambda self, xi: tensor_maps.append(self is fast) or transform_one(self, xi))
+    stream(fast, x[30:], y[30:])
+    for xi, yi in zip(x[30:], y[30:].tolist()):  # slow: the tensor path, _learn_one of _transform_one
+        slow._learn_one(slow._transform_one(xi), yi)
+    assert tensor_maps.count(True) == 0 and len(tensor_maps) == 170  # `fast` never made a tensor of a sample's features
+    assert torch.allclose(fast.weights, slow.weights, rtol=0, atol=1e-12)
+    assert torch.allclose(fast.weights, RFRLSC(lam=0.1, gamma=0.5, n_features=48, seed=2).fit(x, y).weights, rtol=0, atol=1e-10)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in reduce:RuntimeWarning")  # the float32 sum of `big`: numpy says so, torch did not
+def test_learn_one_checks_every_sample_the_numpy_path_takes():
+    from deltacl.learners import RFRLSC
+
+    model = RFRLSC(lam=0.1, gamma=0.5, n_features=16, seed=0).fit(torch.rand(20, 3, dtype=F64), torch.arange(20) % 2)
+    for bad in (torch.tensor([0.1, float("inf"), 0.2], dtype=F64), torch.tensor([float("nan"), 0.0, 0.0])):
+        with pytest.raises(ValueError, match="x contains NaN or Inf"):
+            model.learn_one(bad, 0)
+    big = torch.tensor([3e38, 3e38, 1.0], dtype=torch.float32)  # finite, but its float32 sum overflows
+    model.learn_one(big, 1)
+    negative = torch._neg_view(torch.rand(3, dtype=F64))  # numpy cannot view a tensor with the negative bit
+    model.learn_one(negative, 0)
+    assert model.n_seen == 22 and bool(torch.isfinite(model.weights).all())
