@@ -92,7 +92,7 @@ from typing import Optional, Tuple
 import numpy as np
 import torch
 
-from deltacl.learners.numpy_views import views, without_views
+from deltacl.learners.numpy_views import viewable, views, without_views
 
 def gram_upper(r: torch.Tensor, x: torch.Tensor | None = None, beta: float = 1.0, block: int = 128) -> torch.Tensor:
     """``beta * R^T R + X^T X`` on and above the diagonal blocks, for ``r: (m, m)`` upper.
@@ -286,20 +286,15 @@ def _scipy(name: str):
 @torch.jit.ignore
 def _host_float64(*tensors: torch.Tensor) -> bool:
     """Whether SciPy's BLAS / LAPACK may work on ``tensors`` through ``.numpy()`` views, in place:
-    plain (not traced by ``torch.export`` / ``torch.compile``: no tensor subclass), float64,
-    CPU, C-contiguous, outside autograd.
+    :func:`~deltacl.learners.numpy_views.viewable` float64 tensors, C-contiguous, outside
+    ``torch.export`` / ``torch.compile`` tracing.
 
     Why SciPy's: at m = 500 on one thread, its ``dsyrk`` forms the Gram's triangle in 5.0 ms
     where four ``addmm_`` block calls take 7.9 ms, and its ``dpotrf`` works in place on the
     Fortran-order view (2.2 ms) where ``torch.linalg.cholesky_ex`` copies, factors and zeroes
     with ``triu`` (3.3 ms); ``python -m bench update`` has the daily update.
     """
-    if torch.compiler.is_compiling():
-        return False
-    for t in tensors:
-        if type(t) is not torch.Tensor or t.dtype != _F64 or t.device.type != "cpu" or not t.is_contiguous() or t.requires_grad:
-            return False
-    return True
+    return not torch.compiler.is_compiling() and all(viewable(t, _F64) and t.is_contiguous() for t in tensors)
 
 
 def potrf_upper(a: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -585,7 +580,7 @@ class EagerDeferredFactor(DeferredFactor):
     """
 
     def push(self, x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
-        if x.dtype != _F64 or self.samples.dtype != _F64 or x.requires_grad or x.device.type != "cpu":
+        if self.samples.dtype != _F64 or not viewable(x, _F64):
             return super().push(x, beta)
         return torch.from_numpy(self.push_array(x.numpy(), beta))
 

@@ -32,6 +32,18 @@ import torch
 VIEWS = "_numpy_views"
 
 
+def viewable(t: torch.Tensor, *dtypes: torch.dtype) -> bool:
+    """Whether ``t.numpy()`` is a view numpy code may read (and write in place of ``t``): a plain
+    tensor (no subclass, e.g. ``torch.export``'s fake tensors), of one of ``dtypes``, on the CPU,
+    outside autograd, without a lazy negation or conjugation (``numpy()`` refuses those).
+
+    >>> x = torch.zeros(3, dtype=torch.float64)
+    >>> viewable(x, torch.float64), viewable(x, torch.float32), viewable(torch._neg_view(x), torch.float64)
+    (True, False, False)
+    """
+    return type(t) is torch.Tensor and t.dtype in dtypes and t.device.type == "cpu" and not t.requires_grad and not t.is_neg() and not t.is_conj()
+
+
 def views(owner: object, name: str, *tensors: torch.Tensor) -> tuple[np.ndarray, ...]:
     """numpy views of ``tensors`` (CPU, no autograd), cached on ``owner`` under ``name`` and
     re-made when any tensor is not the one they were made of (by data pointer and shape)."""

@@ -18,8 +18,8 @@ from torch import nn
 
 from deltacl.learners.random_features import RandomFourierFeatures
 from deltacl.learners.hyperparameters import integer, positive
-from deltacl.learners.numpy_views import views
-from deltacl.learners.rlsc import RLSC, numpy_sample
+from deltacl.learners.numpy_views import viewable, views
+from deltacl.learners.rlsc import RLSC, SAMPLE_ARRAY_DTYPES
 
 
 class RFRLSC(RLSC):
@@ -61,7 +61,7 @@ class RFRLSC(RLSC):
     def _transform_one(self, x: torch.Tensor) -> torch.Tensor:
         if self.fit_intercept:
             return super()._transform_one(x)
-        if not numpy_sample(x):
+        if not viewable(x, *SAMPLE_ARRAY_DTYPES):
             return self.feature_map.one(x.to(torch.float64))  # e.g. bfloat16, which numpy lacks
         return torch.from_numpy(self._transform_one_array(x.numpy()))
 

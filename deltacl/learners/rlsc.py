@@ -34,16 +34,14 @@ from torch import nn
 from deltacl.errors import ConfigError
 from deltacl.learners.base import Learner, merge_classes, one_hot
 from deltacl.learners.hyperparameters import in_interval, integer, positive
-from deltacl.learners.numpy_views import views, without_views
+from deltacl.learners.numpy_views import viewable, views, without_views
 from deltacl.learners.cholesky import DeferredFactor, EagerDeferredFactor, _scipy as _scipy_blas, add_gram_upper, cholesky_upper, downdate_targets, solve, update_targets
 
 _F64 = torch.float64
 
 
-def numpy_sample(x: torch.Tensor) -> bool:
-    """Whether ``learn_one`` can read ``x`` as a numpy view: CPU float32 / float64 (numpy has no
-    bfloat16), no autograd, no lazy negation (``torch._neg_view``: ``numpy()`` refuses it)."""
-    return x.dtype in (torch.float32, torch.float64) and not x.requires_grad and x.device.type == "cpu" and not x.is_neg()
+#: the sample dtypes learn_one's numpy path reads (numpy has no bfloat16)
+SAMPLE_ARRAY_DTYPES = (torch.float32, torch.float64)
 
 
 class BiasFeature(nn.Module):
@@ -281,7 +279,7 @@ class RLSC(Learner):
         if self.n_features is not None and x.shape[0] != self.n_features:
             raise ValueError(f"{name}: x has {x.shape[0]} features, the model was fitted on {self.n_features}")
         # one reduction instead of isfinite().all(); a finite sum proves every entry finite
-        xa = x.numpy() if numpy_sample(x) else None
+        xa = x.numpy() if viewable(x, *SAMPLE_ARRAY_DTYPES) else None
         if xa is not None:
             if not math.isfinite(float(xa.sum())) and not bool(np.isfinite(xa).all()):
                 raise ValueError(f"{name}: x contains NaN or Inf")
@@ -303,7 +301,7 @@ class RLSC(Learner):
         """
         beta = self.forgetting if beta is None else beta
         deferred = self._deferred
-        if phi.dtype == _F64 and isinstance(deferred, EagerDeferredFactor):
+        if isinstance(deferred, EagerDeferredFactor) and viewable(phi, _F64):
             self._learn_one_array(phi.numpy(), y, beta)
             return
         gain = deferred.push(phi, beta)

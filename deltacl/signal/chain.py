@@ -192,7 +192,11 @@ class SignalChain:
         return torch.from_numpy(_design(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline)))
 
     def filter_for(self, fs: float, powerline: float | None) -> SOSFilter:
-        return _cached_filter(self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
+        return _cached_filter(*self._filter_key(fs, powerline))
+
+    def _filter_key(self, fs: float, powerline: float | None) -> tuple:
+        """What the filter at ``fs`` / ``powerline`` depends on: the key of both filter caches."""
+        return (self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
 
     def _compiled_filter_for(self, fs: float, powerline: float | None) -> SOSFilter:
         """:meth:`filter_for`, compiled by TorchScript: what the offline chain runs. The compiled
@@ -200,13 +204,12 @@ class SignalChain:
         block), so recordings filtered in threads (:meth:`features_of`) run side by side; it is
         also ~1.4x faster alone. It runs the eager module's ops one for one (one product a block:
         an ``addmm`` there would be split by TorchScript into two products and an add, and
-        round differently), so its numbers are the eager module's, bit for bit."""
-        key = (self.notch_quality, *self.band_edges(fs), self.band_order, float(fs), self._mains(powerline), self.block)
+        round differently), so its numbers are the eager module's, bit for bit. Without
+        TorchScript (a torch that lacks it) the eager module runs, with a warning: the same
+        numbers, with the GIL held between blocks (recordings in threads then gain ~5 %)."""
+        key = self._filter_key(fs, powerline)
         with _COMPILE_LOCK:  # one compilation per filter, whichever thread asks first
             return _compiled_filter(*key)
-
-    # Without TorchScript (a torch that lacks it, or PYTORCH_JIT=0) the eager module runs: the
-    # same numbers, with the GIL held between blocks (recordings in threads gain ~5 %).
 
     def check(self, fs: float, powerline: float | None) -> None:
         """Raise the :class:`ConfigError` a recording at ``fs`` / ``powerline`` would meet, before any work."""

@@ -249,3 +249,25 @@ def test_learn_one_checks_every_sample_the_numpy_path_takes():
     negative = torch._neg_view(torch.rand(3, dtype=F64))  # numpy cannot view a tensor with the negative bit
     model.learn_one(negative, 0)
     assert model.n_seen == 22 and bool(torch.isfinite(model.weights).all())
+
+
+def test_lazily_negated_or_traced_tensors_take_torchs_ops_with_the_same_values():
+    """numpy() refuses a tensor with the negative bit: every numpy / SciPy path checks one
+    predicate (numpy_views.viewable) and gives such a tensor to torch's ops instead."""
+    import copy
+
+    from deltacl.learners.numpy_views import viewable
+
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(30, 6, generator=g, dtype=F64)
+    neg = torch._neg_view(-x)  # the values of x, lazily negated twice
+    assert torch.equal(neg, x) and not viewable(neg, F64) and viewable(x, F64)
+    gram = torch.zeros(6, 6, dtype=F64)
+    assert torch.allclose(add_gram_upper(gram.clone(), neg).triu(), add_gram_upper(gram.clone(), x).triu(), rtol=0, atol=1e-12)
+    model = RLSC(lam=0.1, fit_intercept=False).fit(x, torch.arange(30) % 3)  # its features are x's columns
+    a, b = model._deferred, copy.deepcopy(model._deferred)
+    assert torch.allclose(a.push(neg[0]), b.push(x[0]), rtol=0, atol=1e-13)
+    twin = copy.deepcopy(model)
+    model._learn_one(neg[1], 2)
+    twin._learn_one(x[1], 2)
+    assert torch.allclose(model.weights, twin.weights, rtol=0, atol=1e-13)
