@@ -8,6 +8,7 @@ defaults:
   - learner: rf_rlsc
   - selection: none
   - logger: tensorboard
+  - override hydra/sweeper: deltacl   # Hydra's basic sweeper, one compose per job (hydra_plugins/deltacl_sweeper)
   - _self_
 
 seed: 0            # recorded in every result row; seeds the random features and the data
