@@ -25,6 +25,10 @@ from omegaconf.errors import OmegaConfBaseException
 
 from deltacl.errors import ConfigError, DeltaclError
 
+# registers hydra/sweeper=deltacl (conf/config.yaml's sweeper) in Hydra's ConfigStore; see
+# register_sweeper for the class
+import hydra_plugins.deltacl_sweeper  # noqa: E402,F401  isort: skip
+
 
 def config_dir() -> Path:
     """The Hydra config folder: ``deltacl.conf`` when installed, else ``<repo>/conf``."""
@@ -158,7 +162,22 @@ def check_output_dirs(argv: list[str]) -> None:
                 break
 
 
+def register_sweeper() -> None:
+    """Make deltacl's sweeper (:mod:`hydra_plugins.deltacl_sweeper`) known to Hydra's plugin registry.
+
+    Hydra finds plugins by listing the ``hydra_plugins`` namespace's folders; an editable install
+    (``pip install -e .``) maps that package through an import hook, which the listing does not
+    see, so from any folder but the repository's Hydra would not know the sweeper that
+    ``conf/config.yaml`` selects. Registering it by hand (Hydra's ``Plugins.register``) works for
+    every kind of install.
+    """
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance().register(hydra_plugins.deltacl_sweeper.DeltaclSweeper)
+
+
 def main() -> None:
+    register_sweeper()
     try:
         check_output_dirs(sys.argv[1:])
     except ConfigError as exc:

@@ -49,7 +49,10 @@ COUNTING = textwrap.dedent(
 
 
 def sweep(tmp: Path, *overrides: str) -> tuple[subprocess.CompletedProcess, list]:
-    result = subprocess.run([sys.executable, "-c", COUNTING, *TINY, *overrides, f"hydra.sweep.dir={tmp}"], capture_output=True, text=True, timeout=600)
+    """The sweep run from ``tmp``'s parent, outside the repository: the sweeper must be found
+    from the install (an editable one included), not from the working folder."""
+    result = subprocess.run([sys.executable, "-c", COUNTING, *TINY, *overrides, f"hydra.sweep.dir={tmp}"], capture_output=True, text=True, timeout=600,
+                            cwd=tmp.parent)
     lines = [line for line in result.stdout.splitlines() if line.startswith("COMPOSES ")]
     calls = json.loads(lines[-1][len("COMPOSES "):]) if lines else []
     swept = len(overrides) - sum(1 for o in overrides if "," not in o)  # each job's overrides end with the swept ones
@@ -63,17 +66,17 @@ def job_records(folder: Path) -> list[tuple[str, str]]:
 
 
 def test_a_sweep_composes_each_job_once_and_runs_the_configs_of_hydras_basic_sweeper(tmp_path):
-    ours, ours_calls = sweep(tmp_path / "deltacl", "learner=rlsc,lda", "seed=0,1")
+    ours, ours_calls = sweep(tmp_path / "ours", "learner=rlsc,lda", "seed=0,1")
     assert ours.returncode == 0, ours.stderr[-2000:]
     basic, basic_calls = sweep(tmp_path / "basic", "learner=rlsc,lda", "seed=0,1", "hydra/sweeper=basic")
     assert basic.returncode == 0, basic.stderr[-2000:]
     jobs = [["learner=rlsc", "seed=0"], ["learner=rlsc", "seed=1"], ["learner=lda", "seed=0"], ["learner=lda", "seed=1"]]
     assert basic_calls == jobs + jobs  # Hydra: the batch's check, then the launcher's compose of each
     assert ours_calls == jobs  # one compose per job
-    assert job_records(tmp_path / "deltacl") == job_records(tmp_path / "basic")
-    assert len(job_records(tmp_path / "deltacl")) == 4
+    assert job_records(tmp_path / "ours") == job_records(tmp_path / "basic")
+    assert len(job_records(tmp_path / "ours")) == 4
     for job in range(4):
-        hydra = OmegaConf.load(tmp_path / "deltacl" / str(job) / ".hydra" / "hydra.yaml").hydra
+        hydra = OmegaConf.load(tmp_path / "ours" / str(job) / ".hydra" / "hydra.yaml").hydra
         assert hydra.sweeper._target_ == "hydra_plugins.deltacl_sweeper.DeltaclSweeper"
         assert hydra.job.num == job and [str(o) for o in hydra.overrides.task][-2:] == jobs[job]
 
@@ -146,6 +149,16 @@ def test_at_most_capacity_configs_are_kept(master):
     for overrides in batch:  # the launcher: the first two were kept, the third is composed again
         once.load_sweep_config(master, overrides)
     assert spy.calls == 4
+
+
+def test_a_compose_through_the_package_selects_the_sweeper_from_any_folder(tmp_path):
+    code = (
+        "from hydra import initialize_config_module, compose\n"
+        "with initialize_config_module('deltacl.conf', version_base=None):\n"
+        "    print(compose('config', overrides=['+scenario=days'], return_hydra_config=True).hydra.sweeper._target_)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0 and result.stdout.split() == ["hydra_plugins.deltacl_sweeper.DeltaclSweeper"], result.stderr[-2000:]
 
 
 def test_another_process_gets_the_plain_loader(master):

@@ -25,10 +25,10 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.config_loader import ConfigLoader
 from hydra.core.config_store import ConfigStore
 from hydra.core.object_type import ObjectType
+from hydra.plugins.sweeper import Sweeper
 from hydra.types import HydraContext, RunMode, TaskFunction
 from omegaconf import DictConfig
 
@@ -98,14 +98,31 @@ def _plain(loader: ConfigLoader) -> ConfigLoader:
     return loader
 
 
-class DeltaclSweeper(BasicSweeper):
-    """Hydra's :class:`BasicSweeper` over a :class:`ComposedOnce` config loader."""
+class DeltaclSweeper(Sweeper):
+    """Hydra's basic sweeper (``BasicSweeper``) over a :class:`ComposedOnce` config loader.
+
+    It holds a ``BasicSweeper`` rather than subclassing it: Hydra's plugin scan runs the
+    modules of its own plugins again, so the class a subclass was made from would no longer be
+    the one its methods name; the one looked up at :meth:`setup` always is.
+    """
+
+    def __init__(self, max_batch_size: Optional[int] = None, params: Optional[Dict[str, str]] = None) -> None:
+        super().__init__()
+        self.max_batch_size, self.params = max_batch_size, params
+        self.basic: Optional[Sweeper] = None
 
     def setup(self, *, hydra_context: HydraContext, task_function: TaskFunction, config: DictConfig) -> None:
+        from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
         loader = hydra_context.config_loader
         if not isinstance(loader, ComposedOnce):
             hydra_context = HydraContext(config_loader=ComposedOnce(loader), callbacks=hydra_context.callbacks)
-        super().setup(hydra_context=hydra_context, task_function=task_function, config=config)
+        self.basic = BasicSweeper(max_batch_size=self.max_batch_size, params=self.params)
+        self.basic.setup(hydra_context=hydra_context, task_function=task_function, config=config)
+
+    def sweep(self, arguments: List[str]) -> Any:
+        assert self.basic is not None, "DeltaclSweeper.sweep before setup"
+        return self.basic.sweep(arguments)
 
 
 __all__: Sequence[str] = ("ComposedOnce", "DeltaclSweeper", "DeltaclSweeperConf")
