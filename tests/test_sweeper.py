@@ -81,6 +81,13 @@ def test_a_sweep_composes_each_job_once_and_runs_the_configs_of_hydras_basic_swe
         assert hydra.job.num == job and [str(o) for o in hydra.overrides.task][-2:] == jobs[job]
 
 
+def test_repeated_overrides_and_one_job_a_batch_compose_each_job_once(tmp_path):
+    result, calls = sweep(tmp_path / "s", "learner=rlsc,rlsc", "hydra.sweeper.max_batch_size=1")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert calls == [["learner=rlsc"], ["learner=rlsc"]]  # 2 batches: a check each, the launcher takes it
+    assert len(list(tmp_path.glob("s/*/results.csv"))) == 2
+
+
 def test_a_bad_override_still_fails_the_sweep_before_any_job_runs(tmp_path):
     result, calls = sweep(tmp_path / "s", "learner=rlsc,no_such_learner")
     assert result.returncode != 0
@@ -119,20 +126,37 @@ def master():
 def test_the_launchers_call_gets_a_copy_of_the_checked_config_once(master):
     spy = Spy()
     once = ComposedOnce(spy)
-    checked = once.load_sweep_config(master, ["learner=lda"])
+    with once.checking():
+        checked = once.load_sweep_config(master, ["learner=lda"])
     checked.learner.shrinkage = 0.5  # the caller's own: the kept copy is not changed
     launched = once.load_sweep_config(master, ["learner=lda"])
     assert spy.calls == 1
     assert launched is not checked and launched.learner.shrinkage == 0.0
     assert OmegaConf.to_yaml(launched) == OmegaConf.to_yaml(spy.loader.load_sweep_config(master, ["learner=lda"]))
     once.load_sweep_config(master, ["learner=lda"])  # a third call composes again
-    assert spy.calls == 2
+    once.load_sweep_config(master, ["learner=lda"])  # and kept nothing: outside a check
+    assert spy.calls == 3 and not once._kept
+
+
+def test_each_check_starts_with_nothing_kept(master):
+    spy = Spy()
+    once = ComposedOnce(spy)
+    with once.checking():  # a batch whose second job the launcher never took
+        once.load_sweep_config(master, ["learner=lda"])
+        once.load_sweep_config(master, ["learner=rlsc"])
+    once.load_sweep_config(master, ["learner=lda"])
+    with once.checking():  # the next batch: the leftover is dropped
+        once.load_sweep_config(master, ["learner=knn"])
+    assert list(once._kept) == [("learner=knn",)]
+    once.load_sweep_config(master, ["learner=rlsc"])  # composed again
+    assert spy.calls == 4
 
 
 def test_other_overrides_or_another_master_config_compose(master):
     spy = Spy()
     once = ComposedOnce(spy)
-    once.load_sweep_config(master, ["learner=lda"])
+    with once.checking():
+        once.load_sweep_config(master, ["learner=lda"])
     assert once.load_sweep_config(master, ["learner=rlsc"]).learner._target_.endswith("RLSC")
     assert spy.calls == 2
     other = master.copy()  # equal, but not the sweep's config
@@ -144,8 +168,9 @@ def test_at_most_capacity_configs_are_kept(master):
     spy = Spy()
     once = ComposedOnce(spy, capacity=2)
     batch = [["learner=lda"], ["learner=rlsc"], ["learner=knn"]]
-    for overrides in batch:  # the check
-        once.load_sweep_config(master, overrides)
+    with once.checking():
+        for overrides in batch:
+            once.load_sweep_config(master, overrides)
     for overrides in batch:  # the launcher: the first two were kept, the third is composed again
         once.load_sweep_config(master, overrides)
     assert spy.calls == 4
@@ -164,8 +189,27 @@ def test_a_compose_through_the_package_selects_the_sweeper_from_any_folder(tmp_p
 def test_another_process_gets_the_plain_loader(master):
     loader = ConfigLoaderImpl(config_search_path=create_config_search_path(str(config_dir())))
     once = ComposedOnce(loader)
-    once.load_sweep_config(master, ["learner=lda"])
+    with once.checking():
+        once.load_sweep_config(master, ["learner=lda"])
     copied = pickle.loads(pickle.dumps(once))
     assert type(copied) is ConfigLoaderImpl  # not the kept configs
     assert once.get_group_options("learner") == loader.get_group_options("learner")
     assert "lda" in once.get_group_options("learner") and "learner" in once.list_groups("")
+
+
+@pytest.mark.parametrize("launcher, keeps", [("basic", True), ("local", False)])
+def test_configs_are_kept_only_for_a_launcher_that_composes_here(launcher, keeps):
+    from hydra.core.utils import setup_globals
+    from hydra.types import HydraContext
+
+    from hydra_plugins.deltacl_sweeper import DeltaclSweeper
+
+    setup_globals()
+    loader = ConfigLoaderImpl(config_search_path=create_config_search_path(str(config_dir())))
+    config = loader.load_configuration("config", ["+scenario=days", "learner=rlsc,lda", f"hydra/launcher={launcher}"], RunMode.MULTIRUN)
+    sweeper = DeltaclSweeper()
+    sweeper.setup(hydra_context=HydraContext(config_loader=loader, callbacks=None), task_function=lambda cfg: None, config=config)
+    assert sweeper.keeps_configs is keeps
+    once = sweeper.hydra_context.config_loader
+    sweeper.basic.validate_batch_is_legal([["learner=lda"]])
+    assert len(once._kept) == (1 if keeps else 0)
