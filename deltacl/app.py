@@ -27,7 +27,7 @@ from deltacl.errors import ConfigError, DeltaclError
 
 # registers hydra/sweeper=deltacl (conf/config.yaml's sweeper) in Hydra's ConfigStore; see
 # register_sweeper for the class
-import hydra_plugins.deltacl_sweeper  # noqa: E402,F401  isort: skip
+import hydra_plugins.deltacl_sweeper  # noqa: F401
 
 
 def config_dir() -> Path:

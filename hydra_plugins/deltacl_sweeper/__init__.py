@@ -29,6 +29,7 @@ import copy
 from dataclasses import dataclass
 from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeperConf
 from hydra.core.config_loader import ConfigLoader
 from hydra.core.config_store import ConfigStore
 from hydra.core.object_type import ObjectType
@@ -38,10 +39,10 @@ from omegaconf import DictConfig, OmegaConf
 
 
 @dataclass
-class DeltaclSweeperConf:
+class DeltaclSweeperConf(BasicSweeperConf):
+    """The basic sweeper's settings (``max_batch_size``, ``params``), for this class."""
+
     _target_: str = "hydra_plugins.deltacl_sweeper.DeltaclSweeper"
-    max_batch_size: Optional[int] = None
-    params: Optional[Dict[str, str]] = None
 
 
 ConfigStore.instance().store(group="hydra/sweeper", name="deltacl", node=DeltaclSweeperConf, provider="deltacl")
